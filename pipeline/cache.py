@@ -1,0 +1,143 @@
+"""A content-addressed cache of stage outputs.
+
+Key = SHA-256 of sorted JSON of the stage name, its version, its own params (input files by the
+SHA-256 of their content, not their path) and the keys of its inputs. An entry is an ``.npz`` of the
+output arrays (no pickle) plus a ``.json`` sidecar saying what the key was made of and the SHA-256 of
+the ``.npz``; both are written atomically. An entry whose hash does not match, or that cannot be read,
+is reported and recomputed, never crashed on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import json
+import os
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .fsutil import atomic_path, atomic_write_text
+from .registry import StageParams, StageSpec, path_role
+
+FORMAT = 1
+_ALLOWED_MODULES = ("stages.types",)  # artifact classes the cache may rebuild
+_file_hash_memo: dict[tuple[str, int, int], str] = {}
+
+
+def default_cache_dir() -> Path:
+    """``$CLOUDGRID_CACHE_DIR``, else ``$XDG_CACHE_HOME/cloudgrid``, else ``~/.cache/cloudgrid``."""
+    if os.environ.get("CLOUDGRID_CACHE_DIR"):
+        return Path(os.environ["CLOUDGRID_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "cloudgrid"
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's content (memoised on path, size and modification time)."""
+    st = os.stat(path)
+    memo_key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
+    if memo_key not in _file_hash_memo:
+        digest = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+        _file_hash_memo[memo_key] = digest.hexdigest()
+    return _file_hash_memo[memo_key]
+
+
+def key_material(spec: StageSpec, params: StageParams, input_keys: dict[str, str]) -> dict:
+    """What a stage's cache key is made of (stored in the sidecar, so a miss can be explained)."""
+    dumped = params.model_dump(mode="json")
+    for name in type(params).model_fields:
+        role = path_role(type(params), name)
+        value = getattr(params, name)
+        if role == "input" and value is not None:
+            dumped[name] = {"sha256": file_sha256(value)}
+        elif role == "output":
+            dumped.pop(name)  # where a result is written does not change it
+    return {"format": FORMAT, "stage": spec.name, "version": spec.version, "params": dumped,
+            "inputs": dict(sorted(input_keys.items()))}
+
+
+def stage_key(material: dict) -> str:
+    return hashlib.sha256(json.dumps(material, sort_keys=True).encode("utf-8")).hexdigest()
+
+
+# -- artifacts ⇄ arrays --------------------------------------------------------------------------
+
+
+def _flatten(obj: Any, prefix: str, arrays: dict, meta: dict) -> None:
+    if dataclasses.is_dataclass(obj):
+        cls = type(obj)
+        meta[prefix] = {"__class__": f"{cls.__module__}.{cls.__qualname__}"}
+        for f in dataclasses.fields(obj):
+            _flatten(getattr(obj, f.name), f"{prefix}.{f.name}", arrays, meta)
+    elif isinstance(obj, np.ndarray):
+        if obj.dtype == object:
+            raise TypeError(f"cannot cache object array {prefix}")
+        arrays[prefix] = obj
+    else:
+        json.dumps(obj)  # scalars, strings, lists, dicts of those
+        meta[prefix] = {"__value__": obj}
+
+
+def _rebuild(prefix: str, arrays: dict, meta: dict) -> Any:
+    if prefix in arrays:
+        return arrays[prefix]
+    entry = meta[prefix]
+    if "__value__" in entry:
+        return entry["__value__"]
+    module_name, _, qualname = entry["__class__"].rpartition(".")
+    if module_name not in _ALLOWED_MODULES:
+        raise ValueError(f"refusing to rebuild class {entry['__class__']}")
+    cls = getattr(importlib.import_module(module_name), qualname)
+    kwargs = {f.name: _rebuild(f"{prefix}.{f.name}", arrays, meta) for f in dataclasses.fields(cls)}
+    return cls(**kwargs)
+
+
+class Cache:
+    """Stage outputs on disk under ``root/<stage name>/<key>.{npz,json}``."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    def _paths(self, stage_name: str, key: str) -> tuple[Path, Path]:
+        folder = self.root / stage_name
+        return folder / f"{key}.npz", folder / f"{key}.json"
+
+    def load(self, stage_name: str, key: str) -> dict[str, Any] | None:
+        """The cached outputs, or None on a miss or a corrupted entry (which is then removed)."""
+        data_path, meta_path = self._paths(stage_name, key)
+        if not (data_path.exists() and meta_path.exists()):
+            return None
+        try:
+            sidecar = json.loads(meta_path.read_text())
+            if sidecar.get("npz_sha256") != file_sha256(data_path):
+                raise ValueError("content hash mismatch")
+            with np.load(data_path, allow_pickle=False) as npz:
+                arrays = {k: npz[k] for k in npz.files}
+            meta = sidecar["meta"]
+            return {kind: _rebuild(kind, arrays, meta) for kind in sidecar["outputs"]}
+        except Exception as exc:  # a broken entry must never break a run
+            warnings.warn(f"cache entry {data_path} is corrupted ({exc}); recomputing", stacklevel=2)
+            data_path.unlink(missing_ok=True)
+            meta_path.unlink(missing_ok=True)
+            return None
+
+    def store(self, stage_name: str, key: str, outputs: dict[str, Any], material: dict) -> None:
+        arrays: dict[str, np.ndarray] = {}
+        meta: dict[str, Any] = {}
+        for kind, value in outputs.items():
+            _flatten(value, kind, arrays, meta)
+        data_path, meta_path = self._paths(stage_name, key)
+        with atomic_path(data_path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+        sidecar = {"key": key, "made_of": material, "outputs": sorted(outputs), "meta": meta,
+                   "npz_sha256": file_sha256(data_path), "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        atomic_write_text(meta_path, json.dumps(sidecar, indent=1, sort_keys=True))

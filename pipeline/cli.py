@@ -1,0 +1,133 @@
+"""The ``cloudgrid`` command line: run, validate, stages, demo."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import types
+import typing
+import warnings
+from importlib import resources
+from pathlib import Path
+
+import yaml
+
+from . import __version__
+from .config import load_config
+from .errors import CloudgridError
+from .progress import set_progress
+from .registry import all_stages, did_you_mean, path_role
+from .runner import run_pipeline
+
+DEMO_CONFIG = "demo.yaml"
+
+
+def demo_config() -> dict:
+    """The embedded default pipeline (a generated scene; paths relative to the working directory)."""
+    return yaml.safe_load(resources.files("pipeline").joinpath(DEMO_CONFIG).read_text())
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE",
+                   help="override a param (value parsed as YAML); also output_dir=PATH; repeatable")
+    p.add_argument("-o", "--output-dir", help="where results go (default: the config's output_dir)")
+    p.add_argument("--cache-dir", help="stage cache (default: $CLOUDGRID_CACHE_DIR or ~/.cache/cloudgrid)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cloudgrid", description="Point clouds, depth and scans with "
+                                     "poses → 2D occupancy grid maps (ROS map_server / Nav2).")
+    parser.add_argument("--version", action="version", version=f"cloudgrid {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p_run = sub.add_parser("run", help="run a pipeline config (no config: the embedded demo)")
+    p_run.add_argument("config", nargs="?", help="pipeline YAML (omit for the embedded default)")
+    _add_run_options(p_run)
+    p_run.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
+    p_run.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    p_run.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                       help="progress bars (default: when stderr is a terminal)")
+
+    p_val = sub.add_parser("validate", help="check a config without reading any data")
+    p_val.add_argument("config")
+    _add_run_options(p_val)
+
+    p_stages = sub.add_parser("stages", help="list the stages and their params")
+    p_stages.add_argument("name", nargs="?", help="show one stage only")
+
+    p_demo = sub.add_parser("demo", help="run the embedded default on a generated scene")
+    _add_run_options(p_demo)
+    p_demo.add_argument("--force", action="store_true", help="recompute every stage")
+    return parser
+
+
+def _type_name(annotation: object) -> str:
+    if typing.get_origin(annotation) is typing.Literal:
+        return "|".join(str(a) for a in typing.get_args(annotation))
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    if args and typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return _type_name(args[0]) + "?"
+    return getattr(annotation, "__name__", str(annotation))
+
+
+def print_stages(name: str | None = None) -> int:
+    registry = all_stages()
+    if name is not None and name not in registry:
+        print(f"cloudgrid: error: unknown stage {name!r}{did_you_mean(name, registry)}", file=sys.stderr)
+        return 2
+    for stage_name, spec in registry.items():
+        if name is not None and stage_name != name:
+            continue
+        ins = ", ".join([*spec.inputs, *(f"[{k}]" for k in spec.optional_inputs)]) or "-"
+        print(f"{stage_name}  (v{spec.version})  {spec.description}")
+        print(f"    inputs: {ins}   outputs: {', '.join(spec.outputs) or '-'}")
+        for pname, info in spec.params.model_fields.items():
+            unit = (info.json_schema_extra or {}).get("unit", "") if isinstance(info.json_schema_extra, dict) else ""
+            default = "required" if info.is_required() else repr(info.default)
+            role = path_role(spec.params, pname)
+            type_name = f"{role} path" if role else _type_name(info.annotation)
+            unit_text = f" [{unit}]" if unit else ""
+            print(f"    {pname:<20} {type_name:<22} {default:<12}{unit_text}  {info.description or ''}")
+        print()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    warnings.simplefilter("default")
+    try:
+        if args.command == "stages":
+            return print_stages(args.name)
+        if args.command == "validate":
+            cfg = load_config(args.config, overrides=args.overrides, output_dir=args.output_dir,
+                              cache_dir=args.cache_dir)
+            print(f"{args.config}: ok ({len(cfg.stages)} stages: "
+                  f"{' → '.join(s.name for s in cfg.stages)}; output_dir {cfg.output_dir})")
+            return 0
+        if args.command in ("run", "demo"):
+            set_progress(getattr(args, "progress", None))
+            config = args.config if args.command == "run" and args.config else demo_config()
+            cfg = load_config(config, overrides=args.overrides, output_dir=args.output_dir,
+                              cache_dir=args.cache_dir)
+            result = run_pipeline(cfg, force=args.force, use_cache=not getattr(args, "no_cache", False))
+            files = [str(Path(p)) for p in result.files]
+            if files:
+                print("  wrote: " + ", ".join(files))
+            return 0
+    except CloudgridError as exc:
+        for line in str(exc).splitlines():
+            print(f"cloudgrid: error: {line}", file=sys.stderr)
+        return 2 if args.command == "validate" else 1
+    except KeyboardInterrupt:
+        print("cloudgrid: interrupted", file=sys.stderr)
+        return 130
+    parser.error(f"unknown command {args.command!r}")
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Run a validated pipeline: each stage computed or taken from the cache, with its time printed."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .cache import Cache, default_cache_dir, key_material, stage_key
+from .config import PipelineConfig, load_config
+from .errors import CloudgridError, StageError
+
+
+@dataclass
+class StageRecord:
+    """What happened to one stage in a run."""
+
+    name: str
+    stage: str
+    status: str  # "computed", "cached" or "written" (sinks)
+    seconds: float
+    key: str
+    report: dict = field(default_factory=dict)
+
+
+@dataclass
+class RunResult:
+    """The outputs of every stage (``result["grid.counters"]["counters"]``) and what each one did."""
+
+    config: PipelineConfig
+    outputs: dict[str, dict[str, Any]]
+    records: list[StageRecord]
+
+    def __getitem__(self, stage_name: str) -> dict[str, Any]:
+        return self.outputs[stage_name]
+
+    def last(self, kind: str) -> Any:
+        """The artifact of ``kind`` produced by the last stage that made one."""
+        for record in reversed(self.records):
+            if kind in self.outputs[record.name]:
+                return self.outputs[record.name][kind]
+        raise KeyError(kind)
+
+    @property
+    def files(self) -> list[str]:
+        paths: list[str] = []
+        for record in self.records:
+            fileset = self.outputs[record.name].get("files")
+            if fileset is not None:
+                paths.extend(fileset.paths.values())
+        return paths
+
+
+def _format_report(report: dict) -> str:
+    parts = []
+    for k, v in report.items():
+        parts.append(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}")
+    return " ".join(parts)
+
+
+def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool = True,
+                 echo: Callable[[str], None] | None = print) -> RunResult:
+    """Run ``config``. ``force`` recomputes every stage (and refreshes the cache)."""
+    cache = Cache(config.cache_dir or default_cache_dir()) if use_cache else None
+    outputs: dict[str, dict[str, Any]] = {}
+    keys: dict[str, str] = {}
+    records: list[StageRecord] = []
+    n = len(config.stages)
+    width = max(len(s.name) for s in config.stages)
+    if echo:
+        echo(f"cloudgrid: {config.source} → {config.output_dir}")
+    for sc in config.stages:
+        spec = sc.spec
+        input_keys = {kind: keys[src] for kind, src in sc.inputs.items()}
+        material = key_material(spec, sc.params, input_keys)
+        key = stage_key(material)
+        start = time.perf_counter()
+        result = None
+        status = "computed"
+        if cache is not None and not force and not spec.sink:
+            result = cache.load(sc.name, key)
+            if result is not None:
+                status = "cached"
+        if result is None:
+            inputs = {kind: outputs[src][kind] for kind, src in sc.inputs.items()}
+            try:
+                result = spec.run(inputs, sc.params)
+            except CloudgridError:
+                raise
+            except (ValueError, RuntimeError) as exc:
+                raise StageError(sc.name, str(exc)) from exc
+            missing = [k for k in spec.outputs if k not in result]
+            if missing:
+                raise StageError(sc.name, f"produced no {', '.join(missing)} (a bug in the stage)")
+            if spec.sink:
+                status = "written"
+            elif cache is not None:
+                cache.store(sc.name, key, result, material)
+        seconds = time.perf_counter() - start
+        report = dict(result.get("report") or {})
+        if spec.sink and "files" in result:
+            report = {**report, **{role: _relative(p) for role, p in result["files"].paths.items()}}
+        outputs[sc.name] = result
+        keys[sc.name] = key
+        records.append(StageRecord(sc.name, spec.name, status, seconds, key, report))
+        if echo:
+            echo(f"  [{sc.index + 1}/{n}] {sc.name:<{width}}  {status:<8} {seconds:7.2f} s  {_format_report(report)}"
+                 .rstrip())
+    if echo:
+        echo(f"  done in {sum(r.seconds for r in records):.2f} s")
+    return RunResult(config, outputs, records)
+
+
+def _relative(path: str) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def run(config: str | Path | dict, *, overrides: list[str] | tuple[str, ...] = (), force: bool = False,
+        use_cache: bool = True, output_dir: str | Path | None = None, cache_dir: str | Path | None = None,
+        echo: Callable[[str], None] | None = None) -> RunResult:
+    """Validate and run a pipeline config (a YAML path or a dict); returns every stage's outputs.
+
+    >>> result = run("configs/kitti00.yaml")                     # doctest: +SKIP
+    >>> result["grid.counters"]["counters"].visit.shape          # doctest: +SKIP
+    (600, 540)
+    """
+    cfg = load_config(config, overrides=overrides, output_dir=output_dir, cache_dir=cache_dir)
+    return run_pipeline(cfg, force=force, use_cache=use_cache, echo=echo)
+
+
+def eprint(text: str) -> None:
+    print(text, file=sys.stderr)

@@ -1,0 +1,216 @@
+"""The small set of typed containers every stage speaks.
+
+Every loader turns its input into a :class:`PointMap` (sensor frames + observed points + which frame
+observed which point + a class per point); every grid stage produces a :class:`CounterGrid`,
+:class:`ProbabilityGrid` or :class:`TernaryGrid` that carries its :class:`GridGeometry`. The containers
+are plain frozen dataclasses of NumPy arrays and scalars, so the cache can store them without pickle
+and other projects can build them by hand.
+
+Grid conventions (used everywhere in cloudgrid):
+
+- the map frame is right-handed with z up; the grid lies in its x-y plane;
+- ``array[iy, ix]`` with ``ix`` along +x and ``iy`` along +y, so **row 0 is the bottom** (y_min) of the
+  map; images written for people or for map_server are flipped so that row 0 is the top;
+- cell ``(ix, iy)`` covers ``[origin_x + ix*res, origin_x + (ix+1)*res)`` and likewise in y.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Point classes (PointMap.point_class).
+OBSTACLE = 0  #: adds occupied evidence at its cell, and visits along its ray
+GROUND = 1  #: evidence of free floor: visits only, never occupied
+IGNORED = 2  #: not used by the grid (e.g. above the robot, filtered out)
+
+# Ternary cell values (TernaryGrid.cells), as in nav_msgs/OccupancyGrid.
+FREE = 0
+OCCUPIED = 100
+UNKNOWN = -1
+
+
+@dataclass(frozen=True)
+class PointMap:
+    """Sensor frames, the points they observed, and the links between them.
+
+    Attributes
+    ----------
+    frame_time : (F,) float64
+        Timestamp of each frame (keyframe, depth frame, scan), in seconds or the source's unit.
+    frame_position : (F, 3) float64
+        Sensor centre of each frame in the map's frame, in map units (metres for metric data).
+    frame_rotation : (F, 3, 3) float64
+        Sensor→world rotation of each frame (columns are the sensor axes in the world).
+    points : (P, 3) float64
+        Point positions in the map's frame, in map units.
+    point_class : (P,) uint8
+        :data:`OBSTACLE`, :data:`GROUND` or :data:`IGNORED` per point.
+    obs_frame, obs_point : (E,) int32
+        Observation links: frame ``obs_frame[k]`` observed point ``obs_point[k]``. Sorted by frame.
+    up : str
+        Which axis of this frame points up: ``"+z"`` once a ``transform.*`` stage has put the map in the
+        z-up ground frame, or the source's own up axis (ORB-SLAM: ``"-y"``) before.
+    units : str
+        ``"m"`` for metric data, ``"slam"`` for an arbitrary monocular scale.
+    """
+
+    frame_time: np.ndarray
+    frame_position: np.ndarray
+    frame_rotation: np.ndarray
+    points: np.ndarray
+    point_class: np.ndarray
+    obs_frame: np.ndarray
+    obs_point: np.ndarray
+    up: str = "+z"
+    units: str = "m"
+
+    def __post_init__(self) -> None:
+        n_frames = len(self.frame_time)
+        if self.frame_position.shape != (n_frames, 3):
+            raise ValueError(f"frame_position must be ({n_frames}, 3), got {self.frame_position.shape}")
+        if self.frame_rotation.shape != (n_frames, 3, 3):
+            raise ValueError(f"frame_rotation must be ({n_frames}, 3, 3), got {self.frame_rotation.shape}")
+        if self.points.ndim != 2 or self.points.shape[1] != 3:
+            raise ValueError(f"points must be (P, 3), got {self.points.shape}")
+        if self.point_class.shape != (len(self.points),):
+            raise ValueError(f"point_class must be ({len(self.points)},), got {self.point_class.shape}")
+        if self.obs_frame.shape != self.obs_point.shape:
+            raise ValueError("obs_frame and obs_point must have the same length")
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.frame_time)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_observations(self) -> int:
+        return len(self.obs_frame)
+
+    def frame_indptr(self) -> np.ndarray:
+        """CSR row pointer over frames: observations of frame ``f`` are ``indptr[f]:indptr[f+1]``."""
+        counts = np.bincount(self.obs_frame, minlength=self.n_frames)
+        return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+    def replace(self, **changes) -> PointMap:
+        return dataclasses.replace(self, **changes)
+
+
+def sort_observations(obs_frame: np.ndarray, obs_point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the observation links sorted by frame (then point), as int32."""
+    order = np.lexsort((obs_point, obs_frame))
+    return obs_frame[order].astype(np.int32), obs_point[order].astype(np.int32)
+
+
+@dataclass(frozen=True)
+class GridGeometry:
+    """Where a grid lies in the map frame.
+
+    Attributes
+    ----------
+    origin_x, origin_y : float
+        Map coordinates of the lower-left corner of cell (0, 0), in map units.
+    resolution : float
+        Cell size, in map units per cell (metres per cell for metric maps).
+    width, height : int
+        Number of cells along x and along y.
+    """
+
+    origin_x: float
+    origin_y: float
+    resolution: float
+    width: int
+    height: int
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(height, width)``, the NumPy shape of a grid array."""
+        return (self.height, self.width)
+
+    def cell_of(self, xy: np.ndarray) -> np.ndarray:
+        """Integer cell indices ``(ix, iy)`` of map points ``xy`` (N, 2); may fall outside the grid."""
+        xy = np.asarray(xy, dtype=np.float64)
+        ix = np.floor((xy[:, 0] - self.origin_x) / self.resolution)
+        iy = np.floor((xy[:, 1] - self.origin_y) / self.resolution)
+        return np.stack([ix, iy], axis=1).astype(np.int64)
+
+    def inside(self, cells: np.ndarray) -> np.ndarray:
+        """Boolean mask of the cells ``(ix, iy)`` that lie inside the grid."""
+        return (cells[:, 0] >= 0) & (cells[:, 0] < self.width) & (cells[:, 1] >= 0) & (cells[:, 1] < self.height)
+
+    def cell_centres(self, cells: np.ndarray) -> np.ndarray:
+        """Map coordinates of the centres of cells ``(ix, iy)``."""
+        return np.stack(
+            [self.origin_x + (cells[:, 0] + 0.5) * self.resolution,
+             self.origin_y + (cells[:, 1] + 0.5) * self.resolution], axis=1)
+
+
+@dataclass(frozen=True)
+class CounterGrid:
+    """Ray-casting evidence: how often each cell was seen and how often it was hit.
+
+    Attributes
+    ----------
+    geometry : GridGeometry
+    visit : (H, W) int32
+        Number of (per-keyframe, with local counters) votes of rays that crossed or ended in the cell.
+    occupied : (H, W) int32
+        Number of votes of obstacle points that fell in the cell; ``occupied <= visit``.
+    frame_xy : (F, 2) float64
+        Sensor positions on the ground plane, for drawing the trajectory.
+    """
+
+    geometry: GridGeometry
+    visit: np.ndarray
+    occupied: np.ndarray
+    frame_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+@dataclass(frozen=True)
+class ProbabilityGrid:
+    """Per-cell probability that the cell is free; NaN where unknown.
+
+    Attributes
+    ----------
+    geometry : GridGeometry
+    p_free : (H, W) float32
+        ``1 - occupied / visit`` where the cell has enough visits, NaN elsewhere.
+    frame_xy : (F, 2) float64
+    """
+
+    geometry: GridGeometry
+    p_free: np.ndarray
+    frame_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+@dataclass(frozen=True)
+class TernaryGrid:
+    """A free / occupied / unknown map.
+
+    Attributes
+    ----------
+    geometry : GridGeometry
+    cells : (H, W) int8
+        :data:`FREE` (0), :data:`OCCUPIED` (100) or :data:`UNKNOWN` (-1), as nav_msgs/OccupancyGrid.
+    p_free : (H, W) float32
+        The probabilities the ternary map was cut from (NaN = unknown); kept so exporters can write
+        probabilities (map_server ``mode: scale``) and not only the three classes.
+    frame_xy : (F, 2) float64
+    """
+
+    geometry: GridGeometry
+    cells: np.ndarray
+    p_free: np.ndarray
+    frame_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+@dataclass(frozen=True)
+class FileSet:
+    """Files an export stage wrote, by role (``{"yaml": "/abs/map.yaml", "image": ...}``)."""
+
+    paths: dict = field(default_factory=dict)
