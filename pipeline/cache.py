@@ -26,7 +26,6 @@ from .registry import StageParams, StageSpec, path_role
 
 FORMAT = 1
 _ALLOWED_MODULES = ("stages.types",)  # artifact classes the cache may rebuild
-_file_hash_memo: dict[tuple[str, int, int], str] = {}
 
 
 def default_cache_dir() -> Path:
@@ -38,16 +37,12 @@ def default_cache_dir() -> Path:
 
 
 def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file's content (memoised on path, size and modification time)."""
-    st = os.stat(path)
-    memo_key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
-    if memo_key not in _file_hash_memo:
-        digest = hashlib.sha256()
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
-        _file_hash_memo[memo_key] = digest.hexdigest()
-    return _file_hash_memo[memo_key]
+    """SHA-256 of a file's content (always read: a size+mtime memo would miss same-size edits)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def key_material(spec: StageSpec, params: StageParams, input_keys: dict[str, str]) -> dict:

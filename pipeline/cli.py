@@ -86,8 +86,7 @@ def print_stages(name: str | None = None) -> int:
             default = "required" if info.is_required() else repr(info.default)
             role = path_role(spec.params, pname)
             type_name = f"{role} path" if role else _type_name(info.annotation)
-            unit_text = f" [{unit}]" if unit else ""
-            print(f"    {pname:<20} {type_name:<22} {default:<12}{unit_text}  {info.description or ''}")
+            print(f"    {pname:<20} {type_name:<18} {default:<11} {unit:<11} {info.description or ''}")
         print()
     return 0
 

@@ -259,13 +259,15 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
             params = {}
         params = dict(params)
         model = spec.params
-        for key, value in list(params.items()):
-            if key in model.model_fields and isinstance(value, str):
-                role = path_role(model, key)
-                if role == "input":
-                    params[key] = _resolve(value, base)
-                elif role == "output":
-                    params[key] = _resolve(value, out_dir)
+        for key, info in model.model_fields.items():
+            role = path_role(model, key)
+            if role == "output" and key not in params and isinstance(info.default, str):
+                params[key] = info.default  # a default output path is relative to output_dir too
+            value = params.get(key)
+            if isinstance(value, str) and role == "input":
+                params[key] = _resolve(value, base)
+            elif isinstance(value, str) and role == "output":
+                params[key] = _resolve(value, out_dir)
         try:
             validated_params = model(**params)
         except ValidationError as exc:

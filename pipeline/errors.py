@@ -19,6 +19,7 @@ class InputFileError(CloudgridError, ValueError):
         super().__init__(f"{where}: {message}")
         self.path = str(path)
         self.line = line
+        self.message = message
 
 
 class StageError(CloudgridError):

@@ -125,9 +125,19 @@ def load_builtin_stages() -> None:
         importlib.import_module(module)
 
 
+FAMILY_ORDER = ("load", "filter", "transform", "classify", "grid", "post", "eval", "export")
+
+
 def all_stages() -> dict[str, StageSpec]:
+    """Every registered stage, in pipeline order (load → transform → grid → post → export)."""
     load_builtin_stages()
-    return dict(sorted(_REGISTRY.items()))
+
+    def order(name: str) -> tuple:
+        family = name.split(".", 1)[0]
+        rank = FAMILY_ORDER.index(family) if family in FAMILY_ORDER else len(FAMILY_ORDER)
+        return (rank, name)
+
+    return {name: _REGISTRY[name] for name in sorted(_REGISTRY, key=order)}
 
 
 def get_stage(name: str) -> StageSpec:

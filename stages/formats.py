@@ -47,7 +47,11 @@ def read_ragged_table(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndar
     line_numbers : (L,) int64
         The 1-based line number in the file of each kept line.
     """
-    data = read_bytes(path)
+    return parse_ragged(read_bytes(path), path)
+
+
+def parse_ragged(data: bytes, path: str | Path = "<bytes>") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`read_ragged_table` on bytes already read; ``path`` names them in errors."""
     if b"#" in data:
         # blank out comment lines but keep their newline so that line numbers stay right
         data = _COMMENT.sub(b"", data)
@@ -127,7 +131,14 @@ def read_tum_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
     if bad.size:
         raise InputFileError(path, f"quaternion is not unit length (|q| = {norms[bad[0]]:.4g})",
                              int(lines[bad[0]]))
-    return rows[:, 0].copy(), rows[:, 1:4].copy(), quaternion_xyzw_to_matrix(rows[:, 4:8])
+    times = rows[:, 0].copy()
+    _, first = np.unique(times, return_index=True)
+    repeated = np.ones(len(times), dtype=bool)
+    repeated[first] = False
+    if repeated.any():
+        k = int(np.flatnonzero(repeated)[0])
+        raise InputFileError(path, f"duplicate keyframe timestamp {float(times[k])!r}", int(lines[k]))
+    return times, rows[:, 1:4].copy(), quaternion_xyzw_to_matrix(rows[:, 4:8])
 
 
 def read_kitti_trajectory(path: str | Path, times_path: str | Path | None = None
@@ -143,6 +154,10 @@ def read_kitti_trajectory(path: str | Path, times_path: str | Path | None = None
     bad = np.flatnonzero(err > 1e-2)
     if bad.size:
         raise InputFileError(path, "rotation part is not orthonormal", int(lines[bad[0]]))
+    mirrored = np.flatnonzero(np.linalg.det(rotations) < 0)
+    if mirrored.size:
+        raise InputFileError(path, "rotation part is a reflection (determinant -1), not a rotation",
+                             int(lines[mirrored[0]]))
     if times_path is not None:
         times, _ = read_fixed_table(times_path, 1, "a timestamp")
         times = times[:, 0]
@@ -201,3 +216,38 @@ def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, n
         k = int(obs_point[np.flatnonzero(~np.isfinite(obs_time))[0]])
         raise InputFileError(path, "non-finite keyframe timestamp", int(lines[k]))
     return points, obs_point, obs_time, lines
+
+
+_OBJ_VERTEX = re.compile(rb"(?m)^[ \t]*v[ \t]+([^\n]*)")
+
+
+def read_obj_vertices(path: str | Path) -> np.ndarray:
+    """Vertex positions (N, 3) of a Wavefront OBJ file, from its ``v x y z [w | r g b]`` lines.
+
+    Faces and every other record are ignored, so a vertex-only OBJ (ORB-SLAM3's map point dump) works
+    (Open3D's mesh reader drops vertices that no face uses).
+    """
+    data = read_bytes(path)
+    matches = list(_OBJ_VERTEX.finditer(data))
+    if not matches:
+        raise InputFileError(path, "no vertices ('v x y z' lines) found")
+
+    def line_of(k: int) -> int:
+        return data.count(b"\n", 0, matches[k].start()) + 1
+
+    payload = b"\n".join(m.group(1) for m in matches)
+    try:
+        values, counts, lines = parse_ragged(payload, path)
+    except InputFileError as exc:  # the payload's line k is the k-th vertex line
+        raise InputFileError(path, exc.message, line_of(exc.line - 1)) from None
+    if len(counts) != len(matches) or (counts < 3).any():
+        present = np.zeros(len(matches), np.int64)
+        present[lines - 1] = counts
+        k = int(np.flatnonzero(present < 3)[0])
+        raise InputFileError(path, f"expected 'v x y z', found {present[k]} numbers", line_of(k))
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    points = values[starts[:, None] + np.arange(3)]
+    finite = np.isfinite(points).all(axis=1)
+    if not finite.all():
+        raise InputFileError(path, "non-finite vertex (NaN or inf)", line_of(int(np.flatnonzero(~finite)[0])))
+    return points

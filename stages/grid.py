@@ -77,30 +77,38 @@ def _cast_kernel(origin_cells, indptr, end_cells, end_kind, width, height, local
                     else:
                         visit[c, y, x] += 1
                     continue
-                dx = abs(x1 - x0)
-                dy = -abs(y1 - y0)
-                sx = 1 if x0 < x1 else -1
-                sy = 1 if y0 < y1 else -1
-                err = dx + dy
-                x = x0
-                y = y0
-                while True:
-                    if 0 <= x < width and 0 <= y < height:
+                # the source system's Bresenham (steep lines swapped, drawn from the left end, step
+                # when the slope error reaches 1/2), in exact integer arithmetic: a ray covers the
+                # same cells whichever end it is cast from
+                steep = abs(y1 - y0) > abs(x1 - x0)
+                if steep:
+                    ax0, ay0, ax1, ay1 = y0, x0, y1, x1
+                else:
+                    ax0, ay0, ax1, ay1 = x0, y0, x1, y1
+                if ax0 > ax1:
+                    ax0, ax1 = ax1, ax0
+                    ay0, ay1 = ay1, ay0
+                dx = ax1 - ax0
+                dy = abs(ay1 - ay0)
+                ystep = 1 if ay0 < ay1 else -1
+                err = 0
+                y = ay0
+                for a in range(ax0, ax1 + 1):
+                    if steep:
+                        cx, cy = y, a
+                    else:
+                        cx, cy = a, y
+                    if 0 <= cx < width and 0 <= cy < height:
                         if local:
-                            if seen[y, x] != f:
-                                seen[y, x] = f
-                                visit[c, y, x] += 1
+                            if seen[cy, cx] != f:
+                                seen[cy, cx] = f
+                                visit[c, cy, cx] += 1
                         else:
-                            visit[c, y, x] += 1
-                    if x == x1 and y == y1:
-                        break
-                    e2 = 2 * err
-                    if e2 >= dy:
-                        err += dy
-                        x += sx
-                    if e2 <= dx:
-                        err += dx
-                        y += sy
+                            visit[c, cy, cx] += 1
+                    err += 2 * dy
+                    if err >= dx:
+                        y += ystep
+                        err -= 2 * dx
                 if kind == 0:
                     if local:
                         if hit[y1, x1] != f:

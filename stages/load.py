@@ -19,6 +19,7 @@ from pipeline.registry import InputPath, StageParams, param, stage
 from . import synthetic
 from .formats import (
     read_kitti_trajectory,
+    read_obj_vertices,
     read_orbslam_map_points,
     read_tum_trajectory,
     sniff_trajectory_format,
@@ -39,9 +40,6 @@ def read_trajectory(path: str | Path, fmt: str = "auto", times_path: str | Path 
         times, positions, rotations = read_kitti_trajectory(path, times_path)
     else:
         raise ValueError(f"unknown trajectory format {fmt!r} (expected 'auto', 'tum' or 'kitti')")
-    if len(np.unique(times)) != len(times) and fmt == "tum":
-        dup = int(np.flatnonzero(np.diff(np.sort(times)) == 0)[0])
-        raise InputFileError(path, f"duplicate keyframe timestamp {np.sort(times)[dup]!r}")
     return times, positions, rotations
 
 
@@ -108,8 +106,7 @@ def read_point_cloud(path: str | Path) -> np.ndarray:
         raise InputFileError(path, "file not found")
     suffix = path.suffix.lower()
     if suffix == ".obj":
-        mesh = o3d.io.read_triangle_mesh(str(path))
-        points = np.asarray(mesh.vertices, dtype=np.float64)
+        points = read_obj_vertices(path)
     elif suffix in (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts"):
         points = np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64)
     else:

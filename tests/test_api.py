@@ -1,0 +1,74 @@
+"""The Python API: pipeline.run on a dict, and the same map from the plain stage functions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import pipeline
+from pipeline.cli import demo_config, main
+from stages.grid import auto_geometry, count_observations
+from stages.load import load_orbslam_dump
+from stages.post import free_probability, ternary_from_p_free
+from stages.synthetic import make_room_dump, write_orbslam_dump
+from stages.transform import to_ground_frame, up_axis_basis
+from stages.types import FREE, OCCUPIED
+
+
+def test_pipeline_run_matches_plain_functions(tmp_path):
+    dump = make_room_dump(seed=3, n_keyframes=16, n_points=1500)
+    traj, pts = write_orbslam_dump(dump, tmp_path / "dump")
+    config = {
+        "output_dir": str(tmp_path / "out"),
+        "cache_dir": str(tmp_path / "cache"),
+        "stages": [
+            {"stage": "load.orbslam", "params": {"trajectory": str(traj), "map_points": str(pts), "units": "m"}},
+            {"stage": "transform.ground_frame"},
+            {"stage": "grid.counters", "params": {"resolution": 0.1, "padding": 0.5}},
+            {"stage": "post.probability", "params": {"visit_thresh": 1}},
+            {"stage": "post.threshold"},
+            {"stage": "export.map_server"},
+        ],
+    }
+    result = pipeline.run(config)
+    ternary = result.last("ternary")
+    assert (tmp_path / "out" / "map.yaml").is_file() and (tmp_path / "out" / "map.pgm").is_file()
+
+    cloud, _ = load_orbslam_dump(traj, pts)
+    cloud = to_ground_frame(cloud, up="-y")
+    xy = np.vstack([cloud.frame_position[:, :2], cloud.points[np.unique(cloud.obs_point), :2]])
+    counters, _ = count_observations(cloud, auto_geometry(xy, 0.1, 0.5))
+    cells = ternary_from_p_free(free_probability(counters.visit, counters.occupied, visit_thresh=1))
+    assert counters.geometry == ternary.geometry
+    assert np.array_equal(cells, ternary.cells)
+    assert (cells == FREE).sum() > 100 and (cells == OCCUPIED).sum() > 50
+
+
+def test_ground_frame_is_right_handed_with_map_x_world_x():
+    for up in ("+x", "-x", "+y", "-y", "+z", "-z"):
+        basis = up_axis_basis(up)
+        assert np.allclose(basis @ basis.T, np.eye(3)) and np.isclose(np.linalg.det(basis), 1.0)
+        world_up = np.zeros(3)
+        world_up["xyz".index(up[1])] = 1.0 if up[0] == "+" else -1.0
+        assert np.allclose(basis @ world_up, [0, 0, 1])
+        if up[1] != "x":
+            assert np.allclose(basis[0], [1, 0, 0])
+    # ORB-SLAM: map y is world z (forward), so the ground plane is the SLAM world's XZ plane
+    assert np.allclose(up_axis_basis("-y") @ [0, 0, 1], [0, 1, 0])
+
+
+def test_demo_maps_the_room(tmp_path, capsys):
+    code = main(["demo", "-o", str(tmp_path / "demo"), "--cache-dir", str(tmp_path / "cache")])
+    assert code == 0
+    assert {p.name for p in (tmp_path / "demo").iterdir()} == {"map.yaml", "map.pgm", "map.png", "map.npz"}
+    data = np.load(tmp_path / "demo" / "map.npz")
+    cfg = demo_config()
+    room_x, room_y = 10.0, 6.0
+    assert "room_x" not in cfg["stages"][0]["params"]  # the defaults below are the scene's
+    origin, res, cells = data["origin"], float(data["resolution"]), data["ternary"]
+    # the middle of the room between the island and the walls is free; the walls are occupied
+    def cell(x, y):
+        return cells[int((y - origin[1]) / res), int((x - origin[0]) / res)]
+
+    assert cell(room_x / 2, 0.9) == FREE and cell(2.0, room_y / 2) == FREE
+    wall_row = cells[int((0.0 - origin[1]) / res) - 1: int((0.0 - origin[1]) / res) + 2]
+    assert (wall_row == OCCUPIED).any(axis=0).mean() > 0.5
