@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,26 @@ from .errors import ConfigError
 from .registry import StageParams, StageSpec, all_stages, did_you_mean, path_role
 
 TOP_LEVEL_KEYS = ("stages", "output_dir", "cache_dir", "description")
+PATH_KEYS = ("output_dir", "cache_dir")
+
+
+class ConfigLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading floats as YAML 1.2 does: ``1e-3`` is a float, not a string."""
+
+
+ConfigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                |\.[0-9_]+(?:[eE][-+][0-9]+)?
+                |[-+]?\.(?:inf|Inf|INF)
+                |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+def yaml_load(text: str):
+    """Parse YAML with :class:`ConfigLoader` (safe: plain data only, no Python objects)."""
+    return yaml.load(text, Loader=ConfigLoader)  # noqa: S506 - a SafeLoader subclass
 STAGE_KEYS = ("stage", "name", "params", "inputs")
 
 
@@ -67,7 +88,7 @@ class _Lines:
         if text is None:
             return
         try:
-            node = yaml.compose(text, Loader=yaml.SafeLoader)
+            node = yaml.compose(text, Loader=ConfigLoader)
         except yaml.YAMLError:
             return
         self._walk(node, ())
@@ -89,7 +110,7 @@ class _Lines:
             if path in self.lines:
                 return self.lines[path]
             path = path[:-1]
-        return None
+        return self.lines.get(())
 
 
 def read_config_file(path: str | Path) -> tuple[dict, str]:
@@ -102,7 +123,7 @@ def read_config_file(path: str | Path) -> tuple[dict, str]:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read config: {exc.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark is not None else f"{path}"
@@ -118,7 +139,7 @@ def _parse_override(item: str) -> tuple[str, Any]:
         raise ConfigError(f"--set {item!r}: expected stage.param=value (or output_dir=PATH)")
     key, value_text = item.split("=", 1)
     try:
-        value = yaml.safe_load(value_text) if value_text.strip() else ""
+        value = yaml_load(value_text) if value_text.strip() else ""
     except yaml.YAMLError:
         value = value_text
     return key.strip(), value
@@ -134,7 +155,9 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
     for item in overrides:
         key, value = _parse_override(item)
         if key in TOP_LEVEL_KEYS and key != "stages":
-            data[key] = value
+            # a path typed on the command line is relative to the working directory
+            data[key] = os.path.abspath(os.path.expanduser(value)) if key in PATH_KEYS and isinstance(value, str) \
+                else value
             continue
         names: dict[str, list[int]] = {}
         for i, entry in enumerate(stages):
@@ -154,6 +177,10 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
                               "give them distinct 'name's and use the name")
         entry = stages[targets[0]]
         param_name = key[len(match) + 1:]
+        spec = all_stages().get(entry.get("stage"))
+        if (spec is not None and param_name in spec.params.model_fields and isinstance(value, str)
+                and path_role(spec.params, param_name) == "input"):
+            value = os.path.abspath(os.path.expanduser(value))
         if not isinstance(entry.get("params"), dict):
             entry["params"] = {}
         entry["params"][param_name] = value

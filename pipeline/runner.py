@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,7 +99,10 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
             if spec.sink:
                 status = "written"
             elif cache is not None:
-                cache.store(sc.name, key, result, material)
+                try:
+                    cache.store(sc.name, key, result, material)
+                except OSError as exc:  # a full or read-only cache must not lose the run
+                    warnings.warn(f"could not write the cache entry of {sc.name} ({exc}); continuing", stacklevel=2)
         seconds = time.perf_counter() - start
         report = dict(result.get("report") or {})
         if spec.sink and "files" in result:
