@@ -11,6 +11,8 @@ A config is a YAML mapping::
       - stage: grid.counters
         inputs: {cloud: slam}         # optional; defaults to the latest stage producing each kind
         params: {resolution: 0.1}
+      - stage: post.boundary
+        enabled: false                # optional; a disabled stage is validated, then skipped
 
 Validation reads no data: it checks every key and value, that input files exist, and that each stage's
 inputs are produced by an earlier stage. Every problem is reported on its own line naming the file,
@@ -53,7 +55,7 @@ ConfigLoader.add_implicit_resolver(
 def yaml_load(text: str):
     """Parse YAML with :class:`ConfigLoader` (safe: plain data only, no Python objects)."""
     return yaml.load(text, Loader=ConfigLoader)  # noqa: S506 - a SafeLoader subclass
-STAGE_KEYS = ("stage", "name", "params", "inputs")
+STAGE_KEYS = ("stage", "name", "params", "inputs", "enabled")
 
 
 @dataclass(frozen=True)
@@ -177,6 +179,9 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
                               "give them distinct 'name's and use the name")
         entry = stages[targets[0]]
         param_name = key[len(match) + 1:]
+        if param_name == "enabled":  # --set post.boundary.enabled=false switches a stage off
+            entry["enabled"] = value
+            continue
         spec = all_stages().get(entry.get("stage"))
         if (spec is not None and param_name in spec.params.model_fields and isinstance(value, str)
                 and path_role(spec.params, param_name) == "input"):
@@ -275,6 +280,11 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
         if not isinstance(name, str) or not name:
             problems.append(f"{where('stages', i, 'name')}: {label} '{stage_type}': 'name' must be a string")
             name = stage_type
+        enabled = entry.get("enabled", True)
+        if not isinstance(enabled, bool):
+            problems.append(f"{where('stages', i, 'enabled')}: {label} '{stage_type}': 'enabled' must be true or "
+                            f"false (got {enabled!r})")
+            enabled = True
         if name in producers:
             problems.append(f"{where('stages', i)}: {label} '{stage_type}': duplicate stage name {name!r}; "
                             "give each one a distinct 'name'")
@@ -344,6 +354,8 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
         for kind in spec.optional_inputs:
             if kind not in inputs and kind in produced:
                 inputs[kind] = produced[kind]
+        if not enabled:  # checked like any stage, then left out of the run and of the wiring
+            continue
         producers[name] = spec.outputs
         for kind in spec.outputs:
             produced[kind] = name

@@ -88,7 +88,8 @@ class StageSpec:
 
 
 _REGISTRY: dict[str, StageSpec] = {}
-_STAGE_MODULES = ("stages.load", "stages.transform", "stages.grid", "stages.post", "stages.export")
+_STAGE_MODULES = ("stages.load", "stages.transform", "stages.filter", "stages.classify", "stages.grid", "stages.post",
+                  "stages.export")
 
 
 def stage(
@@ -125,7 +126,7 @@ def load_builtin_stages() -> None:
         importlib.import_module(module)
 
 
-FAMILY_ORDER = ("load", "filter", "transform", "classify", "grid", "post", "eval", "export")
+FAMILY_ORDER = ("load", "transform", "filter", "classify", "grid", "post", "eval", "export")
 
 
 def all_stages() -> dict[str, StageSpec]:

@@ -73,7 +73,7 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
     width = max(len(s.name) for s in config.stages)
     if echo:
         echo(f"cloudgrid: {config.source} → {config.output_dir}")
-    for sc in config.stages:
+    for position, sc in enumerate(config.stages, 1):
         spec = sc.spec
         input_keys = {kind: keys[src] for kind, src in sc.inputs.items()}
         material = key_material(spec, sc.params, input_keys)
@@ -111,8 +111,8 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
         keys[sc.name] = key
         records.append(StageRecord(sc.name, spec.name, status, seconds, key, report))
         if echo:
-            echo(f"  [{sc.index + 1}/{n}] {sc.name:<{width}}  {status:<8} {seconds:7.2f} s  {_format_report(report)}"
-                 .rstrip())
+            counter = f"[{position:>{len(str(n))}}/{n}]"
+            echo(f"  {counter} {sc.name:<{width}}  {status:<8} {seconds:7.2f} s  {_format_report(report)}".rstrip())
     if echo:
         echo(f"  done in {sum(r.seconds for r in records):.2f} s")
     return RunResult(config, outputs, records)

@@ -1,6 +1,6 @@
 """``transform.*`` stages: put a cloud into the z-up map frame whose x-y plane is the ground.
 
-Plain functions: :func:`up_axis_basis`, :func:`to_ground_frame`.
+Plain functions: :func:`up_axis_basis`, :func:`to_ground_frame`, :func:`find_floor`, :func:`align_floor`.
 """
 
 from __future__ import annotations
@@ -8,9 +8,10 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
+from pydantic import model_validator
 
 from pipeline.errors import StageError
-from pipeline.registry import StageParams, param, stage
+from pipeline.registry import InputPath, StageParams, param, stage
 
 from .types import PointMap
 
@@ -72,3 +73,179 @@ def run_ground_frame(inputs: dict, params: GroundFrameParams) -> dict:
     if params.units != "keep":
         out = out.replace(units=params.units)
     return {"cloud": out}
+
+
+# --------------------------------------------------------------------------------------------------
+# transform.align_floor
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation (3×3) taking unit vector ``a`` onto unit vector ``b`` (Rodrigues)."""
+    a = np.asarray(a, np.float64) / np.linalg.norm(a)
+    b = np.asarray(b, np.float64) / np.linalg.norm(b)
+    v = np.cross(a, b)
+    c = float(a @ b)
+    if c < -1 + 1e-12:  # opposite: half a turn about any axis orthogonal to a
+        axis = np.cross(a, [1.0, 0.0, 0.0])
+        if np.linalg.norm(axis) < 1e-6:
+            axis = np.cross(a, [0.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx / (1 + c)
+
+
+def basis_from_up(up: np.ndarray) -> np.ndarray:
+    """Rotation ``A`` with ``map = A @ world`` whose z is ``up`` and whose x is world x made horizontal
+    (world y if world x is nearly vertical)."""
+    z = np.asarray(up, np.float64) / np.linalg.norm(up)
+    x = np.array([1.0, 0.0, 0.0])
+    if abs(x @ z) > 0.9:
+        x = np.array([0.0, 1.0, 0.0])
+    x = x - (x @ z) * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z])
+
+
+def find_floor(points: np.ndarray, *, up: tuple[float, float, float] = (0.0, 0.0, 1.0),
+               distance_threshold: float = 0.02, max_tilt_deg: float = 20.0, min_inlier_ratio: float = 0.05,
+               below: float | None = None,
+               attempts: int = 6, num_iterations: int = 1000, seed: int = 0) -> dict | None:
+    """Find the floor: the lowest plausible plane among Open3D RANSAC planes (``segment_plane``).
+
+    Planes are peeled off one after another (at most ``attempts``); a plane is plausible when its
+    normal is within ``max_tilt_deg`` of ``up``, it holds at least ``min_inlier_ratio`` of all points
+    and, when ``below`` is given, it lies below that height along ``up`` (the sensors are above the
+    floor). Of the plausible planes the lowest wins (a table top is a smaller, higher plane).
+
+    Returns
+    -------
+    dict or None
+        ``normal`` (unit, pointing up), ``offset`` (plane ``normal · p + offset = 0``), ``height`` (the
+        plane's height along ``normal``), ``inlier_ratio``, ``tilt_deg`` (angle from ``up``),
+        ``inliers`` (indices); None if no plane is plausible.
+    """
+    import open3d as o3d
+
+    up = np.asarray(up, np.float64) / np.linalg.norm(up)
+    n_total = len(points)
+    if n_total < 3:
+        return None
+    o3d.utility.random.seed(seed)
+    remaining = np.arange(n_total)
+    best = None
+    for _ in range(attempts):
+        if remaining.size < max(3, int(min_inlier_ratio * n_total)):
+            break
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[remaining]))
+        plane, inliers = pcd.segment_plane(distance_threshold, 3, num_iterations)
+        inliers = remaining[np.asarray(inliers, np.int64)]
+        normal, offset = np.asarray(plane[:3], np.float64), float(plane[3])
+        scale = np.linalg.norm(normal)
+        normal, offset = normal / scale, offset / scale
+        if normal @ up < 0:
+            normal, offset = -normal, -offset
+        tilt = float(np.degrees(np.arccos(np.clip(normal @ up, -1.0, 1.0))))
+        ratio = inliers.size / n_total
+        height = -offset
+        plausible = tilt <= max_tilt_deg and ratio >= min_inlier_ratio and (below is None or height < below)
+        if plausible and (best is None or height < best["height"]):
+            best = {"normal": normal, "offset": offset, "height": height, "inlier_ratio": ratio,
+                    "tilt_deg": tilt, "inliers": inliers}
+        remaining = np.setdiff1d(remaining, inliers, assume_unique=True)
+    return best
+
+
+def apply_rigid(cloud: PointMap, rotation: np.ndarray, translation: np.ndarray) -> PointMap:
+    """``p ↦ R p + t`` on points and sensor positions; sensor rotations become ``R · R_frame``."""
+    return cloud.replace(points=cloud.points @ rotation.T + translation,
+                         frame_position=cloud.frame_position @ rotation.T + translation,
+                         frame_rotation=np.einsum("ij,njk->nik", rotation, cloud.frame_rotation))
+
+
+def read_gravity(path: str) -> np.ndarray:
+    """A gravity vector file (3 numbers, world frame, pointing down), e.g. 7-Scenes gravity-direction.txt."""
+    from .formats import read_ragged_table
+
+    values, _, _ = read_ragged_table(path)
+    if values.size != 3 or not np.isfinite(values).all() or np.linalg.norm(values) < 1e-9:
+        from pipeline.errors import InputFileError
+
+        raise InputFileError(path, f"expected one gravity vector 'gx gy gz', found {values.size} numbers")
+    return values / np.linalg.norm(values)
+
+
+class AlignFloorParams(StageParams):
+    method: Literal["ransac", "gravity", "axis"] = param(
+        "ransac", description="ransac: find the floor plane; gravity: up = -gravity; axis: the loader's up axis")
+    up: Literal["auto", "+x", "-x", "+y", "-y", "+z", "-z"] = param(
+        "auto", description="up axis (axis method) or the hint RANSAC checks tilt against; auto = loader's")
+    gravity: tuple[float, float, float] | None = param(None, description="gravity (world frame, pointing down)")
+    gravity_file: InputPath | None = param(None, description="file with the gravity vector "
+                                                             "(7-Scenes' gravity-direction.txt)")
+    find_height: bool = param(True, description="gravity/axis: also find the floor height with RANSAC")
+    distance_threshold: float = param(0.02, unit="units", gt=0, description="RANSAC inlier distance to the plane")
+    max_tilt_deg: float = param(20.0, unit="deg", gt=0, le=90, description="plausible floor: tilt from the up hint")
+    min_inlier_ratio: float = param(0.05, gt=0, le=1, description="plausible floor: share of all points on it")
+    num_iterations: int = param(1000, ge=10, le=1_000_000, description="RANSAC iterations per plane")
+    seed: int = param(0, ge=0, description="RANSAC random seed (results are reproducible)")
+    on_failure: Literal["error", "axis"] = param(
+        "error", description="no plausible floor: stop with an error, or fall back to the up axis alone")
+
+    @model_validator(mode="after")
+    def _gravity_given(self) -> AlignFloorParams:
+        if self.method == "gravity" and (self.gravity is None) == (self.gravity_file is None):
+            raise ValueError("method 'gravity' needs exactly one of 'gravity' or 'gravity_file'")
+        if self.method != "gravity" and (self.gravity is not None or self.gravity_file is not None):
+            raise ValueError(f"'gravity'/'gravity_file' given but method is {self.method!r} (use method: gravity)")
+        if self.gravity is not None and not np.linalg.norm(self.gravity) > 0:
+            raise ValueError("'gravity' must be a non-zero vector")
+        return self
+
+
+def align_floor(cloud: PointMap, params: AlignFloorParams) -> tuple[PointMap, dict]:
+    """Rotate and translate ``cloud`` so that up is +z and the floor is at z = 0 (see AlignFloorParams)."""
+    hint = cloud.up if params.up == "auto" else params.up
+    if params.method == "gravity":
+        g = np.asarray(params.gravity, np.float64) if params.gravity is not None else read_gravity(params.gravity_file)
+        basis = basis_from_up(-g / np.linalg.norm(g))
+    else:
+        basis = up_axis_basis(hint)
+    levelled = apply_rigid(cloud, basis, np.zeros(3))
+    sensors_z = float(np.median(levelled.frame_position[:, 2])) if cloud.n_frames else None
+    report: dict = {"method": params.method}
+    if params.method == "ransac" or params.find_height:
+        floor = find_floor(levelled.points, distance_threshold=params.distance_threshold,
+                           max_tilt_deg=params.max_tilt_deg if params.method == "ransac" else 5.0,
+                           min_inlier_ratio=params.min_inlier_ratio, below=sensors_z,
+                           num_iterations=params.num_iterations, seed=params.seed)
+        if floor is None:
+            if params.on_failure == "error":
+                raise StageError("transform.align_floor",
+                                 f"no plausible floor plane: none within {params.max_tilt_deg}° of up holding "
+                                 f">= {params.min_inlier_ratio:.0%} of the points below the sensors; set "
+                                 "on_failure: axis to keep the up axis alone, or use method: gravity")
+            report.update(fallback="axis", floor_height=0.0)
+            return levelled.replace(up="+z"), report
+        # only the RANSAC method trusts the plane's orientation; gravity/axis take its height only
+        rotation = rotation_between(floor["normal"], [0.0, 0.0, 1.0]) if params.method == "ransac" else np.eye(3)
+        height = floor["height"] if params.method == "ransac" else float(np.median(
+            levelled.points[floor["inliers"], 2]))
+        aligned = apply_rigid(levelled, rotation, np.array([0.0, 0.0, -height]))
+        normal_in = basis.T @ floor["normal"]
+        report.update(plane=[round(float(v), 6) for v in (*normal_in, floor["offset"])],
+                      inlier_ratio=round(floor["inlier_ratio"], 4),
+                      tilt_corrected_deg=round(floor["tilt_deg"] if params.method == "ransac" else 0.0, 3),
+                      floor_height=round(height, 4))
+        return aligned.replace(up="+z"), report
+    return levelled.replace(up="+z"), report
+
+
+@stage("transform.align_floor", version=1, params=AlignFloorParams, inputs=("cloud",), outputs=("cloud",),
+       description="Level the map on its floor (Open3D RANSAC plane, or a gravity vector): up = +z, floor z = 0")
+def run_align_floor(inputs: dict, params: AlignFloorParams) -> dict:
+    cloud: PointMap = inputs["cloud"]
+    if cloud.n_points < 3:
+        raise StageError("transform.align_floor", "cloud has fewer than 3 points (empty cloud?)")
+    aligned, report = align_floor(cloud, params)
+    return {"cloud": aligned, "report": report}

@@ -100,6 +100,36 @@ class PointMap:
     def replace(self, **changes) -> PointMap:
         return dataclasses.replace(self, **changes)
 
+    def select_points(self, keep: np.ndarray) -> PointMap:
+        """The cloud with only the points where ``keep`` (bool mask or indices); links follow them."""
+        mask = np.zeros(self.n_points, dtype=bool)
+        mask[keep] = True
+        return self.merge_points(np.where(mask, np.cumsum(mask) - 1, -1), self.points[mask], self.point_class[mask])
+
+    def merge_points(self, old_to_new: np.ndarray, points: np.ndarray, point_class: np.ndarray) -> PointMap:
+        """Re-index points: old point ``i`` becomes new point ``old_to_new[i]`` (-1 = dropped).
+
+        Observations follow their points; when several old points merge into one, the new point is
+        observed by the union of their observers (each frame once).
+        """
+        new_point = np.asarray(old_to_new)[self.obs_point]
+        kept = new_point >= 0
+        obs_frame, obs_point = sort_observations(self.obs_frame[kept], new_point[kept])
+        if obs_frame.size:
+            first = np.ones(obs_frame.size, dtype=bool)
+            first[1:] = (obs_frame[1:] != obs_frame[:-1]) | (obs_point[1:] != obs_point[:-1])
+            obs_frame, obs_point = obs_frame[first], obs_point[first]
+        return dataclasses.replace(self, points=np.asarray(points, np.float64),
+                                   point_class=np.asarray(point_class, np.uint8),
+                                   obs_frame=obs_frame, obs_point=obs_point)
+
+    def observer_mean(self, per_frame: np.ndarray) -> np.ndarray:
+        """Mean over each point's observing frames of a per-frame value (NaN for unobserved points)."""
+        total = np.bincount(self.obs_point, weights=per_frame[self.obs_frame], minlength=self.n_points)
+        count = np.bincount(self.obs_point, minlength=self.n_points)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(count > 0, total / count, np.nan)
+
 
 def sort_observations(obs_frame: np.ndarray, obs_point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return the observation links sorted by frame (then point), as int32."""

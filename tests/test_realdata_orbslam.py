@@ -63,3 +63,21 @@ def test_small_dumps_run(shared_data, tmp_path, nav2, config, stem):
     out = _run(config, tmp_path)
     loaded = nav2.load_map(out / f"{stem}.yaml")
     assert (loaded.data == FREE).sum() > 100 and (loaded.data == 100).sum() > 50
+
+
+def test_kitti00_height_and_slope_clear_the_driven_path(shared_data, tmp_path, capsys):
+    import pipeline
+    from stages.eval import path_occupancy
+
+    def occupied_on_path(height: bool, slope: bool) -> int:
+        sets = [f"classify.height.enabled={str(height).lower()}", f"classify.slope.enabled={str(slope).lower()}",
+                "post.smooth.enabled=false"]
+        result = pipeline.run(CONFIGS / "kitti00.yaml", overrides=sets, output_dir=tmp_path / "out",
+                              cache_dir=tmp_path / "cache")
+        t = result.last("ternary")
+        return path_occupancy(t.cells, t.geometry, t.frame_xy)["path_occupied"]
+
+    none, height, slope, both = (occupied_on_path(h, s) for h, s in
+                                 ((False, False), (True, False), (False, True), (True, True)))
+    print(f"kitti00 occupied cells on the driven path: none {none}, height {height}, slope {slope}, both {both}")
+    assert height < none and slope < none and both < 0.5 * none
