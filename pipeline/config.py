@@ -208,7 +208,9 @@ def _format_pydantic_error(err: dict, model: type[StageParams]) -> tuple[str | N
         return None, msg
     annotation = model.model_fields[fieldname].annotation if fieldname in model.model_fields else None
     type_name = getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")
-    if kind.endswith("_type") or kind in ("literal_error", "enum"):
+    if kind in ("literal_error", "enum"):  # the message already lists the options
+        return fieldname, f"{msg[0].lower()}{msg[1:]} (got {value!r})"
+    if kind.endswith("_type"):
         return fieldname, f"{msg[0].lower()}{msg[1:]} (got {value!r}; expected {type_name})"
     return fieldname, f"{msg[0].lower()}{msg[1:]} (got {value!r})"
 

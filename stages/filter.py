@@ -44,6 +44,8 @@ def voxel_downsample(cloud: PointMap, voxel_size: float) -> tuple[PointMap, dict
         return cloud, {"points_before": 0, "points_after": 0}
     pcd = _o3d_cloud(cloud.points)
     lo, hi = pcd.get_min_bound() - voxel_size, pcd.get_max_bound() + voxel_size
+    if np.max(hi - lo) / voxel_size > 2**31 - 1:  # Open3D's voxel index is a 32-bit int
+        raise ValueError(f"voxel_size {voxel_size} is too small for a cloud {np.max(hi - lo):.3g} units across")
     down, _, members = pcd.voxel_down_sample_and_trace(voxel_size, lo, hi, False)
     old_to_new = np.full(cloud.n_points, -1, np.int64)
     lengths = np.array([len(m) for m in members], np.int64)  # one entry per voxel, not per point
@@ -107,12 +109,12 @@ def run_voxel(inputs: dict, params: VoxelParams) -> dict:
 
 
 class CropParams(StageParams):
-    x_min: float | None = param(None, unit="units", description="keep x >= x_min (map frame)")
-    x_max: float | None = param(None, unit="units", description="keep x <= x_max")
-    y_min: float | None = param(None, unit="units", description="keep y >= y_min")
-    y_max: float | None = param(None, unit="units", description="keep y <= y_max")
-    z_min: float | None = param(None, unit="units", description="keep height z >= z_min")
-    z_max: float | None = param(None, unit="units", description="keep height z <= z_max")
+    x_min: float | None = param(None, unit="units", allow_inf_nan=False, description="keep x >= x_min (map frame)")
+    x_max: float | None = param(None, unit="units", allow_inf_nan=False, description="keep x <= x_max")
+    y_min: float | None = param(None, unit="units", allow_inf_nan=False, description="keep y >= y_min")
+    y_max: float | None = param(None, unit="units", allow_inf_nan=False, description="keep y <= y_max")
+    z_min: float | None = param(None, unit="units", allow_inf_nan=False, description="keep height z >= z_min")
+    z_max: float | None = param(None, unit="units", allow_inf_nan=False, description="keep height z <= z_max")
 
     @model_validator(mode="after")
     def _ordered(self) -> CropParams:
@@ -152,4 +154,7 @@ class OutlierParams(StageParams):
 def run_outliers(inputs: dict, params: OutlierParams) -> dict:
     _need_points("filter.outliers", inputs["cloud"])
     cloud, report = remove_outliers(inputs["cloud"], **params.model_dump())
+    if cloud.n_points == 0:
+        raise StageError("filter.outliers", f"removed every point (method {params.method!r}); loosen "
+                                            "std_ratio, nb_points or radius")
     return {"cloud": cloud, "report": report}

@@ -8,7 +8,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import model_validator
+from pydantic import field_validator, model_validator
 
 from pipeline.errors import StageError
 from pipeline.registry import InputPath, StageParams, param, stage
@@ -192,6 +192,15 @@ class AlignFloorParams(StageParams):
     on_failure: Literal["error", "axis"] = param(
         "error", description="no plausible floor: stop with an error, or fall back to the up axis alone")
 
+    @field_validator("gravity", mode="before")
+    @classmethod
+    def _gravity_vector(cls, value):
+        if isinstance(value, list | tuple):  # YAML has no tuples; the items are still checked strictly
+            if len(value) != 3:
+                raise ValueError("'gravity' must be 3 numbers gx, gy, gz")
+            return tuple(value)
+        return value
+
     @model_validator(mode="after")
     def _gravity_given(self) -> AlignFloorParams:
         if self.method == "gravity" and (self.gravity is None) == (self.gravity_file is None):
@@ -215,14 +224,15 @@ def align_floor(cloud: PointMap, params: AlignFloorParams) -> tuple[PointMap, di
     sensors_z = float(np.median(levelled.frame_position[:, 2])) if cloud.n_frames else None
     report: dict = {"method": params.method}
     if params.method == "ransac" or params.find_height:
-        floor = find_floor(levelled.points, distance_threshold=params.distance_threshold,
-                           max_tilt_deg=params.max_tilt_deg if params.method == "ransac" else 5.0,
+        # gravity / axis already give the orientation: the floor found for the height must be level
+        max_tilt = params.max_tilt_deg if params.method == "ransac" else 5.0
+        floor = find_floor(levelled.points, distance_threshold=params.distance_threshold, max_tilt_deg=max_tilt,
                            min_inlier_ratio=params.min_inlier_ratio, below=sensors_z,
                            num_iterations=params.num_iterations, seed=params.seed)
         if floor is None:
             if params.on_failure == "error":
                 raise StageError("transform.align_floor",
-                                 f"no plausible floor plane: none within {params.max_tilt_deg}° of up holding "
+                                 f"no plausible floor plane: none within {max_tilt}° of up holding "
                                  f">= {params.min_inlier_ratio:.0%} of the points below the sensors; set "
                                  "on_failure: axis to keep the up axis alone, or use method: gravity")
             report.update(fallback="axis", floor_height=0.0)

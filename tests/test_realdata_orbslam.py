@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import cv2
@@ -52,7 +53,8 @@ def test_kitti00_rerun_with_export_change_uses_cache(shared_data, tmp_path, caps
     capsys.readouterr()
     out = _run("kitti00.yaml", tmp_path, "--set", "export.map_server.occupied_thresh=0.7")
     lines = capsys.readouterr().out.splitlines()
-    status = {line.split()[1]: line.split()[2] for line in lines if line.strip().startswith("[")}
+    rows = [re.match(r"\s*\[\s*\d+/\d+\]\s+(\S+)\s+(\S+)", line) for line in lines]
+    status = {m.group(1): m.group(2) for m in rows if m}
     assert status["load.orbslam"] == status["grid.counters"] == status["post.threshold"] == "cached"
     assert status["export.map_server"] == "written"
     assert "occupied_thresh: 0.7\n" in (out / "kitti00.yaml").read_text()
