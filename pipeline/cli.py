@@ -14,7 +14,7 @@ import yaml
 
 from . import __version__
 from .config import load_config
-from .errors import CloudgridError
+from .errors import CloudgridError, ConfigError
 from .progress import set_progress
 from .registry import all_stages, did_you_mean, path_role
 from .runner import run_pipeline
@@ -54,6 +54,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_stages = sub.add_parser("stages", help="list the stages and their params")
     p_stages.add_argument("name", nargs="?", help="show one stage only")
+
+    p_online = sub.add_parser("online", help="replay a config's keyframes as a stream into an incremental map")
+    p_online.add_argument("config", nargs="?", help="pipeline YAML with a grid.counters stage (omit: the demo)")
+    _add_run_options(p_online)
+    p_online.add_argument("--snapshot-every", type=int, default=100, metavar="K",
+                          help="write a map snapshot every K keyframes (default 100; 0 = only at the end)")
+    p_online.add_argument("--rebuild-every", type=int, default=0, metavar="N",
+                          help="full rebuild every N keyframes, like the source's periodic update (default never)")
+    p_online.add_argument("--pose-tolerance", type=float, default=0.05, metavar="UNITS",
+                          help="keyframe motion that counts as a pose change (loop closure), map units")
 
     p_demo = sub.add_parser("demo", help="run the embedded default on a generated scene")
     _add_run_options(p_demo)
@@ -106,6 +116,19 @@ def main(argv: list[str] | None = None) -> int:
                               cache_dir=args.cache_dir)
             print(f"{args.config}: ok ({len(cfg.stages)} stages: "
                   f"{' → '.join(s.name for s in cfg.stages)}; output_dir {cfg.output_dir})")
+            return 0
+        if args.command == "online":
+            from .online import run_online
+
+            if args.snapshot_every < 0 or args.rebuild_every < 0 or args.pose_tolerance < 0:
+                raise ConfigError("--snapshot-every, --rebuild-every and --pose-tolerance must be >= 0")
+            cfg = load_config(args.config or demo_config(), overrides=args.overrides, output_dir=args.output_dir,
+                              cache_dir=args.cache_dir)
+            try:
+                run_online(cfg, snapshot_every=args.snapshot_every, rebuild_every=args.rebuild_every,
+                           pose_tolerance=args.pose_tolerance)
+            except ValueError as exc:
+                raise ConfigError(f"{args.config or 'demo'}: {exc}") from None
             return 0
         if args.command in ("run", "demo"):
             set_progress(getattr(args, "progress", None))

@@ -1,7 +1,8 @@
 """``grid.*`` stages: project observations to the ground plane and ray-cast them into counters.
 
 Plain functions: :func:`auto_geometry`, :func:`fixed_geometry`, :func:`cast_counters` (the compiled
-Bresenham kernel) and :func:`count_observations` (a PointMap → :class:`~stages.types.CounterGrid`).
+Bresenham kernel of :mod:`stages.raycast`) and :func:`count_observations` (a PointMap →
+:class:`~stages.types.CounterGrid`).
 """
 
 from __future__ import annotations
@@ -18,12 +19,8 @@ from pipeline.errors import StageError
 from pipeline.progress import progress_enabled, track
 from pipeline.registry import StageParams, param, stage
 
+from .raycast import END_VISIT, RAY_HIT, RAY_PASS, cast_frames_parallel
 from .types import GROUND, IGNORED, OBSTACLE, CounterGrid, GridGeometry, PointMap
-
-# end kinds of a ray in the kernel
-RAY_HIT = 0  #: visits along the ray, one occupied vote at the end cell
-RAY_PASS = 1  #: visits along the ray and at the end cell, no occupied vote (ground points)
-END_VISIT = 2  #: a visit at the end cell only, no ray (ground points, source-system behaviour)
 
 # TBB is often too old where pip installs numba; prefer OpenMP, then numba's own work queue
 numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
@@ -48,75 +45,6 @@ def auto_geometry(xy: np.ndarray, resolution: float, padding: float) -> GridGeom
     hi = np.ceil((xy.max(axis=0) + padding) / resolution) * resolution
     hi = np.maximum(hi, lo + resolution)
     return fixed_geometry(lo[0], hi[0], lo[1], hi[1], resolution)
-
-
-@numba.njit(cache=True, parallel=True, nogil=True)
-def _cast_kernel(origin_cells, indptr, end_cells, end_kind, width, height, local, n_chunks):  # noqa: C901
-    n_frames = origin_cells.shape[0]
-    visit = np.zeros((n_chunks, height, width), np.int32)
-    occupied = np.zeros((n_chunks, height, width), np.int32)
-    for c in numba.prange(n_chunks):
-        first = c * n_frames // n_chunks
-        last = (c + 1) * n_frames // n_chunks
-        # local counters: a cell votes at most once per frame; the stamp holds the last frame that voted
-        seen = np.full((height, width) if local else (1, 1), -1, np.int32)
-        hit = np.full((height, width) if local else (1, 1), -1, np.int32)
-        for f in range(first, last):
-            x0 = origin_cells[f, 0]
-            y0 = origin_cells[f, 1]
-            for e in range(indptr[f], indptr[f + 1]):
-                x1 = end_cells[e, 0]
-                y1 = end_cells[e, 1]
-                kind = end_kind[e]
-                if kind == 2:
-                    x, y = x1, y1
-                    if local:
-                        if seen[y, x] != f:
-                            seen[y, x] = f
-                            visit[c, y, x] += 1
-                    else:
-                        visit[c, y, x] += 1
-                    continue
-                # the source system's Bresenham (steep lines swapped, drawn from the left end, step
-                # when the slope error reaches 1/2), in exact integer arithmetic: a ray covers the
-                # same cells whichever end it is cast from
-                steep = abs(y1 - y0) > abs(x1 - x0)
-                if steep:
-                    ax0, ay0, ax1, ay1 = y0, x0, y1, x1
-                else:
-                    ax0, ay0, ax1, ay1 = x0, y0, x1, y1
-                if ax0 > ax1:
-                    ax0, ax1 = ax1, ax0
-                    ay0, ay1 = ay1, ay0
-                dx = ax1 - ax0
-                dy = abs(ay1 - ay0)
-                ystep = 1 if ay0 < ay1 else -1
-                err = 0
-                y = ay0
-                for a in range(ax0, ax1 + 1):
-                    if steep:
-                        cx, cy = y, a
-                    else:
-                        cx, cy = a, y
-                    if 0 <= cx < width and 0 <= cy < height:
-                        if local:
-                            if seen[cy, cx] != f:
-                                seen[cy, cx] = f
-                                visit[c, cy, cx] += 1
-                        else:
-                            visit[c, cy, cx] += 1
-                    err += 2 * dy
-                    if err >= dx:
-                        y += ystep
-                        err -= 2 * dx
-                if kind == 0:
-                    if local:
-                        if hit[y1, x1] != f:
-                            hit[y1, x1] = f
-                            occupied[c, y1, x1] += 1
-                    else:
-                        occupied[c, y1, x1] += 1
-    return visit.sum(axis=0).astype(np.int32), occupied.sum(axis=0).astype(np.int32)
 
 
 def default_threads() -> int:
@@ -164,8 +92,8 @@ def cast_counters(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nd
         raise ValueError("indptr does not match origin_cells / end_cells")
     threads = default_threads() if threads is None else max(1, int(threads))
     n_chunks = max(1, min(threads, len(origin_cells)))
-    return _cast_kernel(origin_cells, indptr, end_cells, end_kind, int(width), int(height), bool(local),
-                        n_chunks)
+    return cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, int(width), int(height), bool(local),
+                                n_chunks)
 
 
 def count_observations(cloud: PointMap, geometry: GridGeometry, *, local: bool = True,
@@ -284,4 +212,5 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
     return {"counters": counters, "report": report}
 
 
-__all__ = ["GROUND", "OBSTACLE", "auto_geometry", "cast_counters", "count_observations", "fixed_geometry"]
+__all__ = ["END_VISIT", "GROUND", "OBSTACLE", "RAY_HIT", "RAY_PASS", "auto_geometry", "cast_counters",
+           "count_observations", "fixed_geometry"]

@@ -165,9 +165,16 @@ class GridGeometry:
     def cell_of(self, xy: np.ndarray) -> np.ndarray:
         """Integer cell indices ``(ix, iy)`` of map points ``xy`` (N, 2); may fall outside the grid."""
         xy = np.asarray(xy, dtype=np.float64)
-        ix = np.floor((xy[:, 0] - self.origin_x) / self.resolution)
-        iy = np.floor((xy[:, 1] - self.origin_y) / self.resolution)
-        return np.stack([ix, iy], axis=1).astype(np.int64)
+        return np.stack([self._index(xy[:, 0], self.origin_x), self._index(xy[:, 1], self.origin_y)], axis=1)
+
+    def _index(self, v: np.ndarray, origin: float) -> np.ndarray:
+        # an origin on the lattice of whole cells (automatic extents are) indexes the global lattice, so
+        # that grids that differ only by a whole-cell offset put every point in the same cell, even a
+        # point exactly on a cell border, where floor((v - origin) / res) would round either way
+        k = origin / self.resolution
+        if abs(k - round(k)) < 1e-9:
+            return np.floor(v / self.resolution).astype(np.int64) - int(round(k))
+        return np.floor((v - origin) / self.resolution).astype(np.int64)
 
     def inside(self, cells: np.ndarray) -> np.ndarray:
         """Boolean mask of the cells ``(ix, iy)`` that lie inside the grid."""
