@@ -163,8 +163,7 @@ class IncrementalMapper:
         visit, occupied = cast_frames_parallel(origin_cells, indptr, end_cells, kinds, g.width, g.height, self.local,
                                                max(1, min(2, len(self.keyframes))))
         self._buffers = CounterBuffers(g.width, g.height, self.local)
-        self._buffers.visit[:] = visit.ravel()
-        self._buffers.occupied[:] = occupied.ravel()
+        self._buffers.set_counters(visit, occupied)
         if count:
             self.rebuilds += 1
 

@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from .errors import ConfigError
 
 # Artifact kinds a stage may consume or produce.
-KINDS = ("cloud", "counters", "probability", "ternary", "files")
+KINDS = ("cloud", "counters", "probability", "ternary", "files", "depth", "scans")
 
 
 class StageParams(BaseModel):
@@ -89,7 +89,7 @@ class StageSpec:
 
 _REGISTRY: dict[str, StageSpec] = {}
 _STAGE_MODULES = ("stages.load", "stages.transform", "stages.filter", "stages.classify", "stages.grid", "stages.post",
-                  "stages.export")
+                  "stages.export", "stages.rgbd", "stages.scan", "stages.logodds")
 
 
 def stage(

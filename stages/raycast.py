@@ -6,6 +6,9 @@ far more than a core's L2):
 - **Global counters**: every cell of every ray is counted. Shallow rays (|dx| ≥ |dy|) walk a row-major
   ``visit`` array with unit stride; steep rays walk a *transposed* copy ``visit_t`` with unit stride
   too, so no ray strides by a whole row per cell. The two are added at the end.
+- **uint16 counts**: visits are counted in uint16 (half the memory traffic of int32); a count that
+  wraps past 65535 adds one to an int32 overflow array at that cell (rare, and exact), and the total
+  is ``count + 65536 · overflow``.
 - **Local counters** (one vote per cell per frame): a ray only sets bits in a per-frame bitmap
   (``W·H/8`` bytes, which stays in L2) and records which 64-bit words it touched; at the end of the
   frame each touched word is flushed, adding one vote per set bit to ``visit`` in memory order. The
@@ -34,10 +37,44 @@ _DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
 _DEBRUIJN_TABLE = np.array([0, 1, 48, 2, 57, 49, 28, 3, 61, 58, 50, 42, 38, 29, 17, 4, 62, 55, 59, 36, 53, 51, 43,
                             22, 45, 39, 33, 30, 24, 18, 12, 5, 63, 47, 56, 27, 60, 41, 37, 16, 54, 35, 52, 21, 44,
                             32, 23, 11, 46, 26, 40, 15, 34, 20, 31, 10, 25, 14, 19, 9, 13, 8, 7, 6], np.int64)
+_WRAP = 65536
 
 
 @numba.njit(cache=True, inline="always")
-def _flush(bits, touched, n_touched, counts, table):
+def _bump(counts, over, i):
+    """counts[i] += 1 in uint16, carrying a wrap into the int32 overflow array."""
+    counts[i] = counts[i] + np.uint16(1)  # wraps at 65536 (this form compiles to a tight loop)
+    if counts[i] == 0:
+        over[i] += 1
+
+
+@numba.njit(cache=True, inline="always")
+def _or_word(bits, touched, n_touched, word, mask):
+    old = bits[word]
+    if old == 0:
+        touched[n_touched] = word
+        n_touched += 1
+    bits[word] = old | mask
+    return n_touched
+
+
+@numba.njit(cache=True, nogil=True)
+def _flush(bits, touched, n_touched, counts, over, table):
+    """One vote per set bit of the touched words into uint16 ``counts`` (+ overflow); clears the bits."""
+    for k in range(n_touched):
+        word = touched[k]
+        b = bits[word]
+        bits[word] = np.uint64(0)
+        base = word << 6
+        while b:
+            low = b & (~b + np.uint64(1))
+            _bump(counts, over, base + table[(low * _DEBRUIJN) >> np.uint64(58)])
+            b ^= low
+
+
+@numba.njit(cache=True, nogil=True)
+def _flush_int(bits, touched, n_touched, counts, table):
+    """As :func:`_flush`, into int32 ``counts`` (occupied votes)."""
     for k in range(n_touched):
         word = touched[k]
         b = bits[word]
@@ -69,11 +106,11 @@ def _walk_bits(bits, touched, n_touched, i, n, major_step, minor_step, d_major, 
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk_counts(counts, i, n, major_step, minor_step, d_major, d_minor):
+def _walk_counts(counts, over, i, n, major_step, minor_step, d_major, d_minor):
     """Add one to ``n`` cells of a Bresenham walk over flat indices."""
     err = 0
     for _ in range(n):
-        counts[i] += 1
+        _bump(counts, over, i)
         i += major_step
         err += 2 * d_minor
         if err >= d_major:
@@ -82,19 +119,19 @@ def _walk_counts(counts, i, n, major_step, minor_step, d_major, d_minor):
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk_clipped(x, y, n, shallow, xstep, ystep, d_major, d_minor, width, height, local, counts, counts_t,
-                  bits, touched, n_touched):
+def _walk_clipped(x, y, n, shallow, xstep, ystep, d_major, d_minor, width, height, local, visit, over, visit_t,
+                  over_t, bits, touched, n_touched):
     """The same walk in (x, y) with a bounds check per cell, for sensors outside the grid."""
     err = 0
     for _ in range(n):
         if 0 <= x < width and 0 <= y < height:
             i = y * width + x
             if local:
-                n_touched = _walk_bits(bits, touched, n_touched, i, 1, 0, 0, 1, 0)
+                n_touched = _or_word(bits, touched, n_touched, i >> 6, np.uint64(1) << np.uint64(i & 63))
             elif shallow:
-                counts[i] += 1
+                _bump(visit, over, i)
             else:
-                counts_t[x * height + y] += 1
+                _bump(visit_t, over_t, x * height + y)
         if shallow:
             x += 1
         else:
@@ -111,16 +148,18 @@ def _walk_clipped(x, y, n, shallow, xstep, ystep, d_major, d_minor, width, heigh
 
 @numba.njit(cache=True, nogil=True)
 def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, width, height, local,  # noqa: C901
-                     visit, visit_t, occupied, seen, seen_touched, hit, hit_touched):
+                     visit, over, visit_t, over_t, occupied, seen, seen_touched, hit, hit_touched):
     """Ray-cast frames ``first`` .. ``last - 1`` into flat counter buffers (serial, in place).
 
-    ``visit``/``occupied`` are row-major (``iy * width + ix``); ``visit_t`` is the transposed visit
-    buffer (``ix * height + iy``) that steep rays of the global model write to (unused with local
-    counters). ``seen``/``hit`` are zeroed bitmaps of ``ceil(width·height/64)`` words, ``*_touched`` int64
-    scratch of the same length; both are left zeroed.
+    ``visit`` (uint16) + 65536 · ``over`` (int32) and ``occupied`` (int32) are row-major
+    (``iy * width + ix``); ``visit_t``/``over_t`` are the transposed visit buffers (``ix * height + iy``)
+    that steep rays of the global model write to (unused with local counters). ``seen``/``hit`` are
+    zeroed bitmaps of ``ceil(width·height/64)`` words, ``*_touched`` int64 scratch of the same length;
+    they are left zeroed.
     """
     W = width
     H = height
+    table = _DEBRUIJN_TABLE
     for f in range(first, last):
         x0 = origin_cells[f, 0]
         y0 = origin_cells[f, 1]
@@ -131,11 +170,12 @@ def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, wid
             x1 = end_cells[e, 0]
             y1 = end_cells[e, 1]
             kind = end_kind[e]
+            i_end = y1 * W + x1
             if kind == END_VISIT:
                 if local:
-                    n_seen = _walk_bits(seen, seen_touched, n_seen, y1 * W + x1, 1, 0, 0, 1, 0)
+                    n_seen = _or_word(seen, seen_touched, n_seen, i_end >> 6, np.uint64(1) << np.uint64(i_end & 63))
                 else:
-                    visit[y1 * W + x1] += 1
+                    _bump(visit, over, i_end)
                 continue
             dx = abs(x1 - x0)
             dy = abs(y1 - y0)
@@ -150,135 +190,106 @@ def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, wid
             d_major, d_minor = (dx, dy) if shallow else (dy, dx)
             if not inside:
                 n_seen = _walk_clipped(ax, ay, d_major + 1, shallow, xstep, ystep, d_major, d_minor, W, H, local,
-                                       visit, visit_t, seen, seen_touched, n_seen)
+                                       visit, over, visit_t, over_t, seen, seen_touched, n_seen)
             elif local:
                 major, minor = (1, ystep * W) if shallow else (W, xstep)
                 n_seen = _walk_bits(seen, seen_touched, n_seen, ay * W + ax, d_major + 1, major, minor, d_major,
                                     d_minor)
             elif shallow:
-                _walk_counts(visit, ay * W + ax, d_major + 1, 1, ystep * W, d_major, d_minor)
+                _walk_counts(visit, over, ay * W + ax, d_major + 1, 1, ystep * W, d_major, d_minor)
             else:  # steep rays walk the transposed buffer with unit stride
-                _walk_counts(visit_t, ax * H + ay, d_major + 1, 1, xstep * H, d_major, d_minor)
+                _walk_counts(visit_t, over_t, ax * H + ay, d_major + 1, 1, xstep * H, d_major, d_minor)
             if kind == RAY_HIT:
                 if local:
-                    n_hit = _walk_bits(hit, hit_touched, n_hit, y1 * W + x1, 1, 0, 0, 1, 0)
+                    n_hit = _or_word(hit, hit_touched, n_hit, i_end >> 6, np.uint64(1) << np.uint64(i_end & 63))
                 else:
-                    occupied[y1 * W + x1] += 1
+                    occupied[i_end] += 1
         if local:
-            _flush(seen, seen_touched, n_seen, visit, _DEBRUIJN_TABLE)
-            _flush(hit, hit_touched, n_hit, occupied, _DEBRUIJN_TABLE)
-
-
-_U16_MAX = 65535
-
-
-@numba.njit(cache=True, nogil=True)
-def _drain(total, buffer):
-    for k in range(buffer.size):
-        total[k] += buffer[k]
-        buffer[k] = 0
-
-
-@numba.njit(cache=True, nogil=True)
-def _cast_chunk(origin_cells, indptr, end_cells, end_kind, first, last, width, height, local,  # noqa: C901
-                visit16, visit16_t, occupied, total, total_t, seen, seen_touched, hit, hit_touched):
-    """Frames ``first`` .. ``last - 1`` into uint16 buffers, drained into the int32 totals before any
-    cell could pass 65535 (a ray visits a cell at most once; with local counters a frame does)."""
-    pending = 0  # rays (global) or frames (local) since the last drain
-    f = first
-    while f < last:
-        n_rays = indptr[f + 1] - indptr[f]
-        cost = 1 if local else n_rays
-        if pending + cost > _U16_MAX:
-            _drain(total, visit16)
-            _drain(total_t, visit16_t)
-            pending = 0
-        if cost > _U16_MAX:  # one huge global frame: cast it in slices of rays
-            e = indptr[f]
-            while e < indptr[f + 1]:
-                stop = min(e + _U16_MAX, indptr[f + 1])
-                part = np.array([e, stop], np.int64)
-                cast_frames_into(origin_cells[f:f + 1], part, end_cells, end_kind, 0, 1, width, height, local,
-                                 visit16, visit16_t, occupied, seen, seen_touched, hit, hit_touched)
-                _drain(total, visit16)
-                _drain(total_t, visit16_t)
-                e = stop
-        else:
-            cast_frames_into(origin_cells, indptr, end_cells, end_kind, f, f + 1, width, height, local, visit16,
-                             visit16_t, occupied, seen, seen_touched, hit, hit_touched)
-            pending += cost
-        f += 1
-    _drain(total, visit16)
-    _drain(total_t, visit16_t)
+            _flush(seen, seen_touched, n_seen, visit, over, table)
+            _flush_int(hit, hit_touched, n_hit, occupied, table)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def _cast_parallel(origin_cells, indptr, end_cells, end_kind, width, height, local, visit16, visit16_t,
-                   occupied, total, total_t, seen, seen_touched, hit, hit_touched):
-    n_chunks = visit16.shape[0]
+def _cast_parallel(origin_cells, indptr, end_cells, end_kind, width, height, local, visit, over, visit_t, over_t,
+                   occupied, seen, seen_touched, hit, hit_touched):
+    n_chunks = visit.shape[0]
     n_frames = origin_cells.shape[0]
     for c in numba.prange(n_chunks):
-        _cast_chunk(origin_cells, indptr, end_cells, end_kind, c * n_frames // n_chunks,
-                    (c + 1) * n_frames // n_chunks, width, height, local, visit16[c], visit16_t[c], occupied[c],
-                    total[c], total_t[c], seen[c], seen_touched[c], hit[c], hit_touched[c])
+        cast_frames_into(origin_cells, indptr, end_cells, end_kind, c * n_frames // n_chunks,
+                         (c + 1) * n_frames // n_chunks, width, height, local, visit[c], over[c], visit_t[c],
+                         over_t[c], occupied[c], seen[c], seen_touched[c], hit[c], hit_touched[c])
+
+
+def _total(visit16: np.ndarray, over: np.ndarray) -> np.ndarray:
+    total = visit16.astype(np.int32)
+    if over.any():
+        total += over * _WRAP
+    return total
+
+
+class CounterBuffers:
+    """Flat counter buffers of one grid (uint16 visits with int32 overflow, int32 hits, bitmaps).
+
+    Used by the batch kernel (one per thread) and by the online mapper (kept between keyframes).
+    """
+
+    def __init__(self, width: int, height: int, local: bool, chunks: int = 1) -> None:
+        self.width, self.height, self.local = int(width), int(height), bool(local)
+        size = self.width * self.height
+        n_words = (size + 63) >> 6 if local else 1
+        transposed = 1 if local else size
+        # allocated by NumPy, which asks for transparent huge pages on large arrays (fewer TLB misses)
+        self.visit = np.zeros((chunks, size), np.uint16)
+        self.over = np.zeros((chunks, size), np.int32)
+        self.visit_t = np.zeros((chunks, transposed), np.uint16)
+        self.over_t = np.zeros((chunks, transposed), np.int32)
+        self.occupied = np.zeros((chunks, size), np.int32)
+        self.seen = np.zeros((chunks, n_words), np.uint64)
+        self.hit = np.zeros((chunks, n_words), np.uint64)
+        self.seen_touched = np.empty((chunks, n_words), np.int64)
+        self.hit_touched = np.empty((chunks, n_words), np.int64)
+
+    def cast(self, origin_cells, indptr, end_cells, end_kind, first: int, last: int) -> None:
+        """Cast frames ``first`` .. ``last - 1`` serially into chunk 0."""
+        cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, self.width, self.height,
+                         self.local, self.visit[0], self.over[0], self.visit_t[0], self.over_t[0], self.occupied[0],
+                         self.seen[0], self.seen_touched[0], self.hit[0], self.hit_touched[0])
+
+    def cast_parallel(self, origin_cells, indptr, end_cells, end_kind) -> None:
+        """Cast all frames, split into contiguous chunks, one per thread."""
+        _cast_parallel(origin_cells, indptr, end_cells, end_kind, self.width, self.height, self.local, self.visit,
+                       self.over, self.visit_t, self.over_t, self.occupied, self.seen, self.seen_touched, self.hit,
+                       self.hit_touched)
+
+    def counters(self) -> tuple[np.ndarray, np.ndarray]:
+        """(visit, occupied) as (height, width) int32, summed over the chunks."""
+        h, w = self.height, self.width
+        visit = np.zeros((h, w), np.int32)
+        for c in range(len(self.visit)):
+            visit += _total(self.visit[c], self.over[c]).reshape(h, w)
+            if not self.local:
+                visit += _total(self.visit_t[c], self.over_t[c]).reshape(w, h).T
+        return visit, self.occupied.sum(axis=0, dtype=np.int32).reshape(h, w)
+
+    def set_counters(self, visit: np.ndarray, occupied: np.ndarray) -> None:
+        """Replace the contents with given (height, width) counters (chunk 0; other chunks cleared)."""
+        self.clear()
+        flat = np.asarray(visit, np.int64).ravel()
+        self.visit[0] = (flat % _WRAP).astype(np.uint16)
+        self.over[0] = (flat // _WRAP).astype(np.int32)
+        self.occupied[0] = np.asarray(occupied, np.int32).ravel()
+
+    def clear(self) -> None:
+        for array in (self.visit, self.over, self.visit_t, self.over_t, self.occupied):
+            array[:] = 0
 
 
 def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, height: int, local: bool,
                          n_chunks: int) -> tuple[np.ndarray, np.ndarray]:
     """All frames, split into ``n_chunks`` contiguous chunks with their own buffers (one per thread).
 
-    Buffers are allocated here with NumPy (which asks the kernel for transparent huge pages on large
-    arrays: fewer TLB misses on big grids). Returns ``(visit, occupied)`` as (height, width) int32,
-    row 0 = bottom.
+    Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom.
     """
-    size = width * height
-    n_words = (size + 63) >> 6 if local else 1
-    transposed = 1 if local else size
-    visit16 = np.zeros((n_chunks, size), np.uint16)
-    visit16_t = np.zeros((n_chunks, transposed), np.uint16)
-    occupied = np.zeros((n_chunks, size), np.int32)
-    total = np.zeros((n_chunks, size), np.int32)
-    total_t = np.zeros((n_chunks, transposed), np.int32)
-    seen = np.zeros((n_chunks, n_words), np.uint64)
-    hit = np.zeros((n_chunks, n_words), np.uint64)
-    seen_touched = np.empty((n_chunks, n_words), np.int64)
-    hit_touched = np.empty((n_chunks, n_words), np.int64)
-    _cast_parallel(origin_cells, indptr, end_cells, end_kind, width, height, local, visit16, visit16_t, occupied,
-                   total, total_t, seen, seen_touched, hit, hit_touched)
-    visit = total.sum(axis=0, dtype=np.int32).reshape(height, width)
-    if not local:
-        visit += total_t.sum(axis=0, dtype=np.int32).reshape(width, height).T
-    return visit, occupied.sum(axis=0, dtype=np.int32).reshape(height, width)
-
-
-class CounterBuffers:
-    """Persistent flat buffers for casting frames one at a time (the online mapper)."""
-
-    def __init__(self, width: int, height: int, local: bool) -> None:
-        self.width, self.height, self.local = int(width), int(height), bool(local)
-        size = self.width * self.height
-        n_words = (size + 63) >> 6 if local else 1
-        self.visit = np.zeros(size, np.int32)
-        self.visit_t = np.zeros(1 if local else size, np.int32)
-        self.occupied = np.zeros(size, np.int32)
-        self.seen = np.zeros(n_words, np.uint64)
-        self.hit = np.zeros(n_words, np.uint64)
-        self.seen_touched = np.empty(n_words, np.int64)
-        self.hit_touched = np.empty(n_words, np.int64)
-
-    def cast(self, origin_cells, indptr, end_cells, end_kind, first: int, last: int) -> None:
-        cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, self.width, self.height,
-                         self.local, self.visit, self.visit_t, self.occupied, self.seen, self.seen_touched,
-                         self.hit, self.hit_touched)
-
-    def counters(self) -> tuple[np.ndarray, np.ndarray]:
-        """(visit, occupied) as (height, width) int32 copies."""
-        visit = self.visit.reshape(self.height, self.width).copy()
-        if not self.local:
-            visit += self.visit_t.reshape(self.width, self.height).T
-        return visit, self.occupied.reshape(self.height, self.width).copy()
-
-    def clear(self) -> None:
-        self.visit[:] = 0
-        self.visit_t[:] = 0
-        self.occupied[:] = 0
+    buffers = CounterBuffers(width, height, local, chunks=n_chunks)
+    buffers.cast_parallel(origin_cells, indptr, end_cells, end_kind)
+    return buffers.counters()

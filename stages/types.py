@@ -251,3 +251,129 @@ class FileSet:
     """Files an export stage wrote, by role (``{"yaml": "/abs/map.yaml", "image": ...}``)."""
 
     paths: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class LaserScans:
+    """Planar range scans, each with the 3D pose of its sensor (the ``scans`` artifact).
+
+    Each scan lies in the x-y plane of its sensor frame (ROS REP 103 laser frame: x forward, y left,
+    z up). Beam ``b`` points at ``angle_min + b * angle_increment`` radians from the sensor's +x axis,
+    counter-clockwise about its +z axis. A level 2D laser has ``sensor_rotation`` = a yaw rotation; a
+    scan taken from a tilted depth camera keeps the camera's tilt, and the grid stages project its
+    beams onto the map's x-y plane.
+
+    Attributes
+    ----------
+    scan_time : (S,) float64
+        Timestamp of each scan (seconds, or the file order where the source's clock is unreliable).
+    sensor_position : (S, 3) float64
+        Sensor centre in the map frame, metres.
+    sensor_rotation : (S, 3, 3) float64
+        Sensor→map rotation (columns: the sensor's x, y, z axes in the map frame).
+    ranges : (S, B) float32
+        Range of each beam along the beam, metres, encoded as ROS ``sensor_msgs/LaserScan`` (REP 117):
+        a finite value is a return; ``+inf`` means **no return** (max-range: nothing was hit within the
+        sensor's range; the grid clears free space along it and marks nothing occupied); ``NaN`` means
+        no valid measurement (ignored).
+    angle_min : float
+        Angle of beam 0, radians.
+    angle_increment : float
+        Angle between neighbouring beams, radians (positive: counter-clockwise).
+    range_min, range_max : float
+        The sensor's valid range, metres; finite ranges lie in ``[range_min, range_max]``.
+    units : str
+        ``"m"``.
+    """
+
+    scan_time: np.ndarray
+    sensor_position: np.ndarray
+    sensor_rotation: np.ndarray
+    ranges: np.ndarray
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    units: str = "m"
+
+    def __post_init__(self) -> None:
+        n = len(self.scan_time)
+        if self.sensor_position.shape != (n, 3):
+            raise ValueError(f"sensor_position must be ({n}, 3), got {self.sensor_position.shape}")
+        if self.sensor_rotation.shape != (n, 3, 3):
+            raise ValueError(f"sensor_rotation must be ({n}, 3, 3), got {self.sensor_rotation.shape}")
+        if self.ranges.ndim != 2 or self.ranges.shape[0] != n:
+            raise ValueError(f"ranges must be ({n}, B), got {self.ranges.shape}")
+
+    @property
+    def n_scans(self) -> int:
+        return len(self.scan_time)
+
+    @property
+    def n_beams(self) -> int:
+        return self.ranges.shape[1]
+
+    def angles(self) -> np.ndarray:
+        """(B,) beam angles in the sensor frame, radians."""
+        return self.angle_min + self.angle_increment * np.arange(self.n_beams)
+
+    def replace(self, **changes) -> LaserScans:
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class DepthFrames:
+    """Depth images with their camera poses and pinhole intrinsics (the ``depth`` artifact).
+
+    Cameras follow the optical convention: x right, y down, z forward (along the optical axis).
+
+    Attributes
+    ----------
+    frame_time : (F,) float64
+        Timestamp of each frame (seconds, or the frame number where the source has no clock).
+    frame_position : (F, 3) float64
+        Camera centre in the map frame, metres.
+    frame_rotation : (F, 3, 3) float64
+        Camera→map rotation.
+    depth : (F, H, W) uint16 or float32
+        Depth along the optical axis (z, not the ray length) in the source's raw unit:
+        ``metres = depth / depth_scale``. ``0`` and non-finite values are invalid (no measurement).
+        May be ``(F, 0, 0)`` when the loader was asked for points only.
+    depth_scale : float
+        Raw units per metre (1000 for millimetres, 5000 for TUM RGB-D, 1 for metres).
+    fx, fy, cx, cy : float
+        Pinhole intrinsics of the depth camera, pixels (column ``u`` = ``fx * x / z + cx``).
+    up : str
+        ``"+z"``: the map frame is z up.
+    units : str
+        ``"m"``.
+    """
+
+    frame_time: np.ndarray
+    frame_position: np.ndarray
+    frame_rotation: np.ndarray
+    depth: np.ndarray
+    depth_scale: float
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    up: str = "+z"
+    units: str = "m"
+
+    def __post_init__(self) -> None:
+        n = len(self.frame_time)
+        if self.frame_position.shape != (n, 3):
+            raise ValueError(f"frame_position must be ({n}, 3), got {self.frame_position.shape}")
+        if self.frame_rotation.shape != (n, 3, 3):
+            raise ValueError(f"frame_rotation must be ({n}, 3, 3), got {self.frame_rotation.shape}")
+        if self.depth.ndim != 3 or self.depth.shape[0] != n:
+            raise ValueError(f"depth must be ({n}, H, W), got {self.depth.shape}")
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.frame_time)
+
+    @property
+    def has_images(self) -> bool:
+        return self.depth.shape[1] > 0 and self.depth.shape[2] > 0

@@ -167,3 +167,22 @@ def test_geometry_keeps_aspect_ratio_and_covers_points():
     assert g.inside(cells).all()
     fixed = fixed_geometry(-25, 29, -12, 48, 0.1)
     assert (fixed.width, fixed.height) == (540, 600)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("local", [False, True])
+def test_counts_past_65535_carry_exactly(local, threads):
+    # uint16 counts with an int32 overflow: 70,000 rays through one cell in one frame (global), or
+    # 70,000 frames voting once each (local)
+    n = 70_000
+    if local:
+        origins = np.tile([[0, 0]], (n, 1))
+        indptr = np.arange(n + 1)
+        ends = np.tile([[3, 0]], (n, 1))
+    else:
+        origins = np.array([[0, 0]])
+        indptr = np.array([0, n])
+        ends = np.tile([[3, 0]], (n, 1))
+    visit, occupied = cast_counters(origins, indptr, ends, np.zeros(n, np.uint8), width=5, height=2, local=local,
+                                    threads=threads)
+    assert (visit[0, :4] == n).all() and visit[0, 4] == 0 and occupied[0, 3] == n
