@@ -135,4 +135,4 @@ class Cache:
                 np.savez(fh, **arrays)
         sidecar = {"key": key, "made_of": material, "outputs": sorted(outputs), "meta": meta,
                    "npz_sha256": file_sha256(data_path), "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
-        atomic_write_text(meta_path, json.dumps(sidecar, indent=1, sort_keys=True))
+        atomic_write_text(meta_path, json.dumps(sidecar, indent=1))  # keep the report's own key order

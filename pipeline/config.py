@@ -32,7 +32,7 @@ import yaml
 from pydantic import ValidationError
 
 from .errors import ConfigError
-from .registry import StageParams, StageSpec, all_stages, did_you_mean, path_role
+from .registry import STANDS_IN, StageParams, StageSpec, all_stages, did_you_mean, path_role
 
 TOP_LEVEL_KEYS = ("stages", "output_dir", "cache_dir", "description")
 PATH_KEYS = ("output_dir", "cache_dir")
@@ -67,6 +67,8 @@ class StageConfig:
     spec: StageSpec
     params: StageParams
     inputs: dict[str, str]  # artifact kind → name of the producing stage
+    #: kind actually taken from the producer, where it differs (a ternary serving as a reference)
+    input_kinds: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -331,6 +333,7 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
             problems.append(f"{where('stages', i, 'inputs')}: {prefix}: 'inputs' must map kind → stage name")
             wiring = {}
         inputs: dict[str, str] = {}
+        input_kinds: dict[str, str] = {}
         for kind, source_name in wiring.items():
             if kind not in (*spec.inputs, *spec.optional_inputs):
                 accepted = (*spec.inputs, *spec.optional_inputs)
@@ -339,11 +342,14 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
             elif source_name not in producers:
                 problems.append(f"{where('stages', i, 'inputs', kind)}: {prefix}: input {kind!r} names "
                                 f"{source_name!r}, which is not an earlier stage{did_you_mean(source_name, producers)}")
-            elif kind not in producers[source_name]:
+            elif kind in producers[source_name]:
+                inputs[kind] = source_name
+            elif any(k in producers[source_name] for k in STANDS_IN.get(kind, ())):
+                inputs[kind] = source_name
+                input_kinds[kind] = next(k for k in STANDS_IN[kind] if k in producers[source_name])
+            else:
                 problems.append(f"{where('stages', i, 'inputs', kind)}: {prefix}: stage {source_name!r} "
                                 f"produces {', '.join(producers[source_name]) or 'nothing'}, not {kind!r}")
-            else:
-                inputs[kind] = source_name
         for kind in spec.inputs:
             if kind in inputs:
                 continue
@@ -356,13 +362,16 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
         for kind in spec.optional_inputs:
             if kind not in inputs and kind in produced:
                 inputs[kind] = produced[kind]
+        if spec.needs_one_of and not any(k in inputs for k in spec.needs_one_of):
+            problems.append(f"{where('stages', i, 'stage')}: {prefix}: needs one of the inputs "
+                            f"{', '.join(repr(k) for k in spec.needs_one_of)} but no earlier stage produces one")
         if not enabled:  # checked like any stage, then left out of the run and of the wiring
             continue
         producers[name] = spec.outputs
         for kind in spec.outputs:
             produced[kind] = name
         if validated_params is not None:
-            validated.append(StageConfig(i, name, spec, validated_params, inputs))
+            validated.append(StageConfig(i, name, spec, validated_params, inputs, input_kinds))
 
     if problems:
         raise ConfigError("\n".join(problems))

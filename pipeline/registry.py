@@ -25,7 +25,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from .errors import ConfigError
 
 # Artifact kinds a stage may consume or produce.
-KINDS = ("cloud", "counters", "probability", "ternary", "files", "depth", "scans")
+KINDS = ("cloud", "counters", "probability", "ternary", "files", "depth", "scans", "reference")
+#: an input of the key's kind may be wired explicitly (``inputs: {reference: stage}``) to a stage that
+#: produces one of these kinds instead: any ternary map can serve as the reference of a comparison
+STANDS_IN = {"reference": ("ternary",)}
 
 
 class StageParams(BaseModel):
@@ -81,6 +84,8 @@ class StageSpec:
     optional_inputs: tuple[str, ...] = ()
     #: sinks (exporters) write files; they always run and are never cached
     sink: bool = False
+    #: at least one of these (optional) inputs must be wired
+    needs_one_of: tuple[str, ...] = ()
 
     @property
     def family(self) -> str:
@@ -102,6 +107,7 @@ def stage(
     description: str,
     optional_inputs: tuple[str, ...] = (),
     sink: bool = False,
+    needs_one_of: tuple[str, ...] = (),
 ) -> Callable:
     """Register ``run(inputs, params) -> outputs`` as stage ``name`` (``family.name``)."""
     if "." not in name:
@@ -114,7 +120,7 @@ def stage(
         if name in _REGISTRY and _REGISTRY[name].run is not run:
             raise ValueError(f"stage {name!r} registered twice")
         _REGISTRY[name] = StageSpec(name, version, params, run, tuple(inputs), tuple(outputs),
-                                    description, tuple(optional_inputs), sink)
+                                    description, tuple(optional_inputs), sink, tuple(needs_one_of))
         return run
 
     return register

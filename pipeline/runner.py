@@ -86,7 +86,7 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
             if result is not None:
                 status = "cached"
         if result is None:
-            inputs = {kind: outputs[src][kind] for kind, src in sc.inputs.items()}
+            inputs = {kind: outputs[src][sc.input_kinds.get(kind, kind)] for kind, src in sc.inputs.items()}
             try:
                 result = spec.run(inputs, sc.params)
             except CloudgridError:

@@ -251,3 +251,15 @@ def read_obj_vertices(path: str | Path) -> np.ndarray:
     if not finite.all():
         raise InputFileError(path, "non-finite vertex (NaN or inf)", line_of(int(np.flatnonzero(~finite)[0])))
     return points
+
+
+def read_gravity_down(path: str | Path) -> np.ndarray:
+    """Unit gravity vector (pointing **down**, world frame) from a file of 3 numbers (7-Scenes
+    ``gravity-direction.txt``)."""
+    values, _, lines = read_ragged_table(path)
+    if values.size != 3:
+        raise InputFileError(path, f"expected one gravity vector 'gx gy gz', found {values.size} numbers")
+    norm = float(np.linalg.norm(values))
+    if not np.isfinite(values).all() or norm < 1e-9:
+        raise InputFileError(path, "gravity vector must be finite and non-zero", int(lines[0]))
+    return values / norm

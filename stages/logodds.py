@@ -590,6 +590,7 @@ def logodds_geometry(source: LaserScans | PointMap, params: LogOddsParams) -> Gr
 
 
 @stage("grid.logodds", version=1, params=LogOddsParams, optional_inputs=("scans", "cloud"),
+       needs_one_of=("scans", "cloud"),
        outputs=("probability",),
        description="Log-odds occupancy, inverse range sensor model, of laser scans or 3D points (one update per "
                    "cell per frame, clamped)")

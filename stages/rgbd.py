@@ -42,9 +42,16 @@ from pipeline.errors import InputFileError, StageError
 from pipeline.progress import track
 from pipeline.registry import InputPath, StageParams, param, stage
 
-from .formats import quaternion_xyzw_to_matrix, read_bytes, read_fixed_table, read_ragged_table, read_tum_trajectory
+from .formats import (
+    quaternion_xyzw_to_matrix,
+    read_bytes,
+    read_fixed_table,
+    read_gravity_down,
+    read_ragged_table,
+    read_tum_trajectory,
+)
 from .load import match_timestamps
-from .transform import up_axis_basis
+from .transform import basis_from_up, up_axis_basis
 from .types import GROUND, IGNORED, OBSTACLE, DepthFrames, PointMap
 
 Layout = Literal["7scenes", "tum", "generic"]
@@ -328,18 +335,6 @@ def read_intrinsics(path: str | Path) -> tuple[float, float, float, float]:
     return fx, fy, cx, cy
 
 
-def read_gravity_down(path: str | Path) -> np.ndarray:
-    """Unit gravity vector (pointing **down**, world frame) from a file of 3 numbers (7-Scenes
-    ``gravity-direction.txt``)."""
-    values, _, lines = read_ragged_table(path)
-    if values.size != 3:
-        raise InputFileError(path, f"expected one gravity vector 'gx gy gz', found {values.size} numbers")
-    norm = float(np.linalg.norm(values))
-    if not np.isfinite(values).all() or norm < 1e-9:
-        raise InputFileError(path, "gravity vector must be finite and non-zero", int(lines[0]))
-    return values / norm
-
-
 def map_basis(*, gravity_down: np.ndarray | None = None, up: str = "-y") -> np.ndarray:
     """Rotation ``A`` (3×3, ``map = A @ world``) of the z-up map frame.
 
@@ -353,14 +348,7 @@ def map_basis(*, gravity_down: np.ndarray | None = None, up: str = "-y") -> np.n
     """
     if gravity_down is None:
         return up_axis_basis(up)
-    z = -np.asarray(gravity_down, np.float64)
-    z = z / np.linalg.norm(z)
-    x = np.array([1.0, 0.0, 0.0])
-    if abs(x @ z) > 0.9:
-        x = np.array([0.0, 1.0, 0.0])
-    x = x - (x @ z) * z
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z])
+    return basis_from_up(-np.asarray(gravity_down, np.float64))
 
 
 # -- depth → points --------------------------------------------------------------------------------

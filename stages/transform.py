@@ -13,6 +13,7 @@ from pydantic import field_validator, model_validator
 from pipeline.errors import StageError
 from pipeline.registry import InputPath, StageParams, param, stage
 
+from .formats import read_gravity_down
 from .types import PointMap
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -163,18 +164,6 @@ def apply_rigid(cloud: PointMap, rotation: np.ndarray, translation: np.ndarray) 
                          frame_rotation=np.einsum("ij,njk->nik", rotation, cloud.frame_rotation))
 
 
-def read_gravity(path: str) -> np.ndarray:
-    """A gravity vector file (3 numbers, world frame, pointing down), e.g. 7-Scenes gravity-direction.txt."""
-    from .formats import read_ragged_table
-
-    values, _, _ = read_ragged_table(path)
-    if values.size != 3 or not np.isfinite(values).all() or np.linalg.norm(values) < 1e-9:
-        from pipeline.errors import InputFileError
-
-        raise InputFileError(path, f"expected one gravity vector 'gx gy gz', found {values.size} numbers")
-    return values / np.linalg.norm(values)
-
-
 class AlignFloorParams(StageParams):
     method: Literal["ransac", "gravity", "axis"] = param(
         "ransac", description="ransac: find the floor plane; gravity: up = -gravity; axis: the loader's up axis")
@@ -216,7 +205,10 @@ def align_floor(cloud: PointMap, params: AlignFloorParams) -> tuple[PointMap, di
     """Rotate and translate ``cloud`` so that up is +z and the floor is at z = 0 (see AlignFloorParams)."""
     hint = cloud.up if params.up == "auto" else params.up
     if params.method == "gravity":
-        g = np.asarray(params.gravity, np.float64) if params.gravity is not None else read_gravity(params.gravity_file)
+        if params.gravity is not None:
+            g = np.asarray(params.gravity, np.float64)
+        else:
+            g = read_gravity_down(params.gravity_file)
         basis = basis_from_up(-g / np.linalg.norm(g))
     else:
         basis = up_axis_basis(hint)

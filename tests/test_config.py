@@ -517,3 +517,16 @@ def test_validate_reads_no_data(tmp_path: Path, capsys) -> None:
     # ...whereas running it does read them, and fails on them
     assert main(["run", str(path), "--cache-dir", str(tmp_path / "cache"), "--no-progress"]) != 0
     assert "traj.txt" in capsys.readouterr().err
+
+
+def test_a_stage_needing_one_of_several_inputs_is_checked_at_validation(tmp_path: Path) -> None:
+    # grid.logodds maps either laser scans or a cloud; with neither the config is refused up front
+    path = write_config(tmp_path, "output_dir: out\nstages:\n  - stage: grid.logodds  # <-\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    line = str(err.value).splitlines()[0]
+    assert line.startswith(f"{path}:3:") and "'grid.logodds'" in line
+    assert "needs one of the inputs 'scans', 'cloud'" in line
+    ok = write_config(tmp_path / "ok", HEAD + GROUND + "  - stage: grid.logodds\n")
+    cfg = load_config(ok)
+    assert cfg.stages[-1].inputs == {"cloud": "transform.ground_frame"}
