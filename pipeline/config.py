@@ -328,6 +328,7 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
                     problems.append(f"{where('stages', i, 'params', fname)}: {prefix}: param '{fname}': "
                                     f"input file not found: {value}")
 
+        before_wiring = len(problems)
         wiring = entry.get("inputs") or {}
         if not isinstance(wiring, dict):
             problems.append(f"{where('stages', i, 'inputs')}: {prefix}: 'inputs' must map kind → stage name")
@@ -365,7 +366,8 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
         if spec.needs_one_of and not any(k in inputs for k in spec.needs_one_of):
             problems.append(f"{where('stages', i, 'stage')}: {prefix}: needs one of the inputs "
                             f"{', '.join(repr(k) for k in spec.needs_one_of)} but no earlier stage produces one")
-        if not enabled:  # checked like any stage, then left out of the run and of the wiring
+        if not enabled:  # its params are checked; its wiring does not matter, it is left out of the run
+            del problems[before_wiring:]
             continue
         producers[name] = spec.outputs
         for kind in spec.outputs:

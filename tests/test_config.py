@@ -530,3 +530,13 @@ def test_a_stage_needing_one_of_several_inputs_is_checked_at_validation(tmp_path
     ok = write_config(tmp_path / "ok", HEAD + GROUND + "  - stage: grid.logodds\n")
     cfg = load_config(ok)
     assert cfg.stages[-1].inputs == {"cloud": "transform.ground_frame"}
+
+
+def test_a_disabled_stage_keeps_its_param_checks_but_not_its_wiring(tmp_path: Path) -> None:
+    # switched off, post.boundary may name a stage that is not there; a bad param is still an error
+    text = GOOD + "  - stage: post.boundary\n    enabled: false\n    inputs: {counters: nowhere}\n"
+    assert load_config(write_config(tmp_path, text)).stages[-1].spec.name == "export.map_server"
+    bad = write_config(tmp_path / "bad", GOOD + "  - stage: post.boundary\n    enabled: false\n"
+                       "    params: {low: -1}  # <-\n")
+    with pytest.raises(ConfigError, match="param 'low'"):
+        load_config(bad)
