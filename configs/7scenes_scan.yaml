@@ -8,7 +8,7 @@ stages:
   - stage: load.rgbd
     params:
       layout: 7scenes
-      path: ../../shared/data/7scenes_redkitchen/frames/frame-000000.pose.txt
+      path: ../../shared/data/7scenes_redkitchen/frames
       intrinsics_file: ../../shared/data/7scenes_redkitchen/camera-intrinsics.txt
       gravity_file: ../../shared/data/7scenes_redkitchen/gravity-direction.txt
       depth_scale: 1000.0

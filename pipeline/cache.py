@@ -45,6 +45,17 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
+def folder_listing(path: str | Path) -> str:
+    """SHA-256 of a folder's file names and sizes (recursively): what is there, cheaply. Stages that read
+    the files' content key it themselves (``load.rgbd`` hashes every frame it reads)."""
+    digest = hashlib.sha256()
+    root = Path(path)
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            digest.update(f"{p.relative_to(root).as_posix()}\0{p.stat().st_size}\n".encode())
+    return digest.hexdigest()
+
+
 def key_material(spec: StageSpec, params: StageParams, input_keys: dict[str, str]) -> dict:
     """What a stage's cache key is made of (stored in the sidecar, so a miss can be explained)."""
     dumped = params.model_dump(mode="json")
@@ -53,6 +64,9 @@ def key_material(spec: StageSpec, params: StageParams, input_keys: dict[str, str
         value = getattr(params, name)
         if role == "input" and value is not None:
             dumped[name] = {"sha256": file_sha256(value)}
+        elif role == "input_location" and value is not None:
+            dumped[name] = ({"sha256": file_sha256(value)} if os.path.isfile(value)
+                            else {"listing": folder_listing(value)})
         elif role == "output":
             dumped.pop(name)  # where a result is written does not change it
     return {"format": FORMAT, "stage": spec.name, "version": spec.version, "params": dumped,

@@ -186,7 +186,7 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
             continue
         spec = all_stages().get(entry.get("stage"))
         if (spec is not None and param_name in spec.params.model_fields and isinstance(value, str)
-                and path_role(spec.params, param_name) == "input"):
+                and path_role(spec.params, param_name) in ("input", "input_location")):
             value = os.path.abspath(os.path.expanduser(value))
         if not isinstance(entry.get("params"), dict):
             entry["params"] = {}
@@ -305,7 +305,7 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
             if role == "output" and key not in params and isinstance(info.default, str):
                 params[key] = info.default  # a default output path is relative to output_dir too
             value = params.get(key)
-            if isinstance(value, str) and role == "input":
+            if isinstance(value, str) and role in ("input", "input_location"):
                 params[key] = _resolve(value, base)
             elif isinstance(value, str) and role == "output":
                 params[key] = _resolve(value, out_dir)
@@ -324,9 +324,13 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
         if validated_params is not None and check_files:
             for fname in model.model_fields:
                 value = getattr(validated_params, fname)
-                if path_role(model, fname) == "input" and value is not None and not Path(value).is_file():
+                role = path_role(model, fname)
+                if role == "input" and value is not None and not Path(value).is_file():
                     problems.append(f"{where('stages', i, 'params', fname)}: {prefix}: param '{fname}': "
                                     f"input file not found: {value}")
+                elif role == "input_location" and value is not None and not Path(value).exists():
+                    problems.append(f"{where('stages', i, 'params', fname)}: {prefix}: param '{fname}': "
+                                    f"input file or folder not found: {value}")
 
         before_wiring = len(problems)
         wiring = entry.get("inputs") or {}

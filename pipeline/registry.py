@@ -50,6 +50,9 @@ class _PathRole:
 InputPath = Annotated[str, _PathRole("input")]
 #: A param that names a file the stage writes: resolved relative to the run's ``output_dir``.
 OutputPath = Annotated[str, _PathRole("output")]
+#: A param that names a data file *or folder* (a sequence of images): resolved relative to the config
+#: file, must exist; a folder is keyed in the cache by its listing (names and sizes), a file by content.
+InputLocation = Annotated[str, _PathRole("input_location")]
 
 
 def param(default: Any = ..., *, unit: str = "", description: str = "", **constraints: Any) -> Any:

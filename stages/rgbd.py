@@ -1,6 +1,6 @@
 """``load.rgbd``: depth image sequences with camera poses → 3D points (Open3D) and/or depth frames.
 
-Layouts (``layout`` param; ``path`` names one file of the sequence, see :class:`RgbdParams`):
+Layouts (``layout`` param; ``path`` names the sequence folder or one file of it, see :class:`RgbdParams`):
 
 - ``7scenes``: ``frame-NNNNNN.depth.png`` (uint16 millimetres, 0 and 65535 = invalid) beside
   ``frame-NNNNNN.pose.txt`` (4×4 camera→world, metres). The world is the first camera frame (x right,
@@ -40,7 +40,7 @@ from pydantic import computed_field, field_validator, model_validator
 
 from pipeline.errors import InputFileError, StageError
 from pipeline.progress import track
-from pipeline.registry import InputPath, StageParams, param, stage
+from pipeline.registry import InputLocation, InputPath, StageParams, param, stage
 
 from .formats import (
     quaternion_xyzw_to_matrix,
@@ -111,8 +111,9 @@ def _natural_key(path: Path) -> tuple:
 
 def list_7scenes(anchor: str | Path, stride: int = 1) -> RgbdSequence:
     """Frames of a 7-Scenes sequence folder (the folder of ``anchor``): every ``frame-*.depth.png``
-    with its ``frame-*.pose.txt``; the frame number is the timestamp."""
-    folder = Path(anchor).parent
+    with its ``frame-*.pose.txt``; the frame number is the timestamp. ``anchor`` is the folder or any
+    file in it."""
+    folder = Path(anchor) if Path(anchor).is_dir() else Path(anchor).parent
     depth = sorted(folder.glob("frame-*.depth.png"))
     if not depth:
         raise InputFileError(folder, "no 7-Scenes frames (frame-*.depth.png) in this folder")
@@ -178,7 +179,12 @@ def associate_timestamps(query: np.ndarray, reference: np.ndarray, tolerance: fl
 
 def list_tum(groundtruth: str | Path, *, tolerance: float = 0.02, stride: int = 1) -> RgbdSequence:
     """Frames of a TUM RGB-D sequence: depth frames from ``depth.txt`` (or ``depth/*.png``) beside
-    ``groundtruth``, each with the groundtruth pose nearest in time (within ``tolerance`` seconds)."""
+    ``groundtruth``, each with the groundtruth pose nearest in time (within ``tolerance`` seconds).
+    ``groundtruth`` may also be the sequence folder that holds it."""
+    if Path(groundtruth).is_dir():
+        groundtruth = Path(groundtruth) / "groundtruth.txt"
+        if not groundtruth.is_file():
+            raise InputFileError(groundtruth, "file not found (a TUM sequence folder holds groundtruth.txt)")
     folder = Path(groundtruth).parent
     listing = folder / "depth.txt"
     if listing.is_file():
@@ -574,8 +580,9 @@ def load_rgbd(sequence: RgbdSequence, *, fx: float, fy: float, cx: float, cy: fl
 
 class RgbdParams(StageParams):
     layout: Layout = param("7scenes", description="7scenes | tum | generic (see the stage's module docs)")
-    path: InputPath = param(description="a file of the sequence: 7scenes: any file in the frames folder (e.g. "
-                                        "frame-000000.pose.txt); tum: groundtruth.txt; generic: the trajectory")
+    path: InputLocation = param(description="the sequence: 7scenes: the frames folder (or any file in it); "
+                                            "tum: the sequence folder or its groundtruth.txt; generic: the "
+                                            "trajectory file")
     depth_dir: str = param("depth", description="generic: depth image folder, relative to the trajectory's")
     association: Literal["auto", "timestamp", "order"] = param(
         "auto", description="generic: pair images and poses by timestamp (TUM trajectory, numeric names) or order")
@@ -656,7 +663,7 @@ class RgbdParams(StageParams):
     @property
     def frames_sha256(self) -> str:
         """Content hash of the depth images and pose files this stage reads, so that the cache key
-        follows the frames (``path`` names only one file of the sequence)."""
+        follows the frames (``path`` names a folder, or only one file of the sequence)."""
         seq = self.sequence()
         digest = hashlib.sha256()
         for p in (*seq.depth_paths, *seq.pose_paths):

@@ -462,3 +462,18 @@ def test_version_bump_misses_the_cache(tmp_path: Path, monkeypatch, calls) -> No
     assert executed(calls) == {"post.probability", "post.threshold", *EXPORTS}
     assert statuses(result)["grid.counters"] == "cached"
     assert statuses(result)["post.probability"] == "computed"
+
+
+def test_a_folder_input_is_keyed_by_its_listing(tmp_path: Path) -> None:
+    from pipeline.cache import folder_listing
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    (folder / "frame-000000.depth.png").write_bytes(b"12345")
+    first = folder_listing(folder)
+    assert folder_listing(folder) == first
+    (folder / "frame-000001.depth.png").write_bytes(b"1")
+    second = folder_listing(folder)
+    assert second != first
+    (folder / "frame-000001.depth.png").write_bytes(b"12")  # same names, another size
+    assert folder_listing(folder) != second
