@@ -10,9 +10,10 @@ far more than a core's L2):
   wraps past 65535 adds one to an int32 overflow array at that cell (rare, and exact), and the total
   is ``count + 65536 · overflow``.
 - **Local counters** (one vote per cell per frame): a ray only sets bits in a per-frame bitmap
-  (``W·H/8`` bytes, which stays in L2) and records which 64-bit words it touched; at the end of the
-  frame each touched word is flushed, adding one vote per set bit to ``visit`` in memory order. The
-  same for hits, so a cell any ray of the frame hit gets one occupied vote ("occupied wins").
+  (``W·H/8`` bytes, which stays in L2), without a branch per cell; at the end of the frame the words
+  inside the frame's bounding box are scanned, adding one vote per set bit to ``visit`` in memory
+  order, and cleared. Hits go through a second bitmap, so a cell any ray of the frame hit gets one
+  occupied vote ("occupied wins").
 - **Threads**: frames are split into contiguous chunks, each with its own buffers; the chunks are
   summed, so the result equals the serial one exactly (integer counts, no races).
 
@@ -88,21 +89,33 @@ def _flush_int(bits, touched, n_touched, counts, table):
 
 @numba.njit(cache=True, nogil=True)
 def _walk_bits(bits, touched, n_touched, i, n, major_step, minor_step, d_major, d_minor):
-    """Set the bits of ``n`` cells of a Bresenham walk over flat indices; returns the touched count."""
+    """Set the bits of ``n`` cells of a Bresenham walk over flat indices (no branch per cell)."""
     err = 0
     for _ in range(n):
-        word = i >> 6
-        old = bits[word]
-        if old == 0:
-            touched[n_touched] = word
-            n_touched += 1
-        bits[word] = old | (np.uint64(1) << np.uint64(i & 63))
+        bits[i >> 6] |= np.uint64(1) << np.uint64(i & 63)
         i += major_step
         err += 2 * d_minor
         if err >= d_major:
             i += minor_step
             err -= 2 * d_major
     return n_touched
+
+
+@numba.njit(cache=True, nogil=True)
+def _flush_box(bits, x_lo, x_hi, y_lo, y_hi, width, counts, over, table):
+    """One vote per set bit within the rows y_lo..y_hi, columns x_lo..x_hi; clears the bits."""
+    for y in range(y_lo, y_hi + 1):
+        w0 = (y * width + x_lo) >> 6
+        w1 = (y * width + x_hi) >> 6
+        for word in range(w0, w1 + 1):
+            b = bits[word]
+            if b:
+                bits[word] = np.uint64(0)
+                base = word << 6
+                while b:
+                    low = b & (~b + np.uint64(1))
+                    _bump(counts, over, base + table[(low * _DEBRUIJN) >> np.uint64(58)])
+                    b ^= low
 
 
 @numba.njit(cache=True, nogil=True)
@@ -166,11 +179,20 @@ def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, wid
         inside = 0 <= x0 < W and 0 <= y0 < H
         n_seen = 0
         n_hit = 0
+        bx_lo = min(max(x0, 0), W - 1)
+        bx_hi = bx_lo
+        by_lo = min(max(y0, 0), H - 1)
+        by_hi = by_lo
         for e in range(indptr[f], indptr[f + 1]):
             x1 = end_cells[e, 0]
             y1 = end_cells[e, 1]
             kind = end_kind[e]
             i_end = y1 * W + x1
+            if local:
+                bx_lo = min(bx_lo, x1)
+                bx_hi = max(bx_hi, x1)
+                by_lo = min(by_lo, y1)
+                by_hi = max(by_hi, y1)
             if kind == END_VISIT:
                 if local:
                     n_seen = _or_word(seen, seen_touched, n_seen, i_end >> 6, np.uint64(1) << np.uint64(i_end & 63))
@@ -205,7 +227,10 @@ def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, wid
                 else:
                     occupied[i_end] += 1
         if local:
-            _flush(seen, seen_touched, n_seen, visit, over, table)
+            if inside:
+                _flush_box(seen, bx_lo, bx_hi, by_lo, by_hi, W, visit, over, table)
+            else:
+                _flush(seen, seen_touched, n_seen, visit, over, table)
             _flush_int(hit, hit_touched, n_hit, occupied, table)
 
 
