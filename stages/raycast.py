@@ -59,32 +59,28 @@ def _or_word(bits, touched, n_touched, word, mask):
     return n_touched
 
 
+@numba.njit(cache=True, inline="always")
+def _word_votes(b, base, counts, over, table, carry):
+    """One vote per set bit of word ``b`` (cells ``base`` .. ``base + 63``): into uint16 ``counts`` with
+    an overflow carry (``carry``), or straight into int32 ``counts``."""
+    while b:
+        low = b & (~b + np.uint64(1))
+        i = base + table[(low * _DEBRUIJN) >> np.uint64(58)]
+        if carry:
+            _bump(counts, over, i)
+        else:
+            counts[i] += 1
+        b ^= low
+
+
 @numba.njit(cache=True, nogil=True)
-def _flush(bits, touched, n_touched, counts, over, table):
-    """One vote per set bit of the touched words into uint16 ``counts`` (+ overflow); clears the bits."""
+def _flush(bits, touched, n_touched, counts, over, table, carry):
+    """Votes of the touched words (see :func:`_word_votes`); clears them."""
     for k in range(n_touched):
         word = touched[k]
         b = bits[word]
         bits[word] = np.uint64(0)
-        base = word << 6
-        while b:
-            low = b & (~b + np.uint64(1))
-            _bump(counts, over, base + table[(low * _DEBRUIJN) >> np.uint64(58)])
-            b ^= low
-
-
-@numba.njit(cache=True, nogil=True)
-def _flush_int(bits, touched, n_touched, counts, table):
-    """As :func:`_flush`, into int32 ``counts`` (occupied votes)."""
-    for k in range(n_touched):
-        word = touched[k]
-        b = bits[word]
-        bits[word] = np.uint64(0)
-        base = word << 6
-        while b:
-            low = b & (~b + np.uint64(1))
-            counts[base + table[(low * _DEBRUIJN) >> np.uint64(58)]] += 1
-            b ^= low
+        _word_votes(b, word << 6, counts, over, table, carry)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -103,19 +99,13 @@ def _walk_bits(bits, touched, n_touched, i, n, major_step, minor_step, d_major, 
 
 @numba.njit(cache=True, nogil=True)
 def _flush_box(bits, x_lo, x_hi, y_lo, y_hi, width, counts, over, table):
-    """One vote per set bit within the rows y_lo..y_hi, columns x_lo..x_hi; clears the bits."""
+    """Votes of every set bit within rows ``y_lo..y_hi``, columns ``x_lo..x_hi``; clears the bits."""
     for y in range(y_lo, y_hi + 1):
-        w0 = (y * width + x_lo) >> 6
-        w1 = (y * width + x_hi) >> 6
-        for word in range(w0, w1 + 1):
+        for word in range((y * width + x_lo) >> 6, ((y * width + x_hi) >> 6) + 1):
             b = bits[word]
             if b:
                 bits[word] = np.uint64(0)
-                base = word << 6
-                while b:
-                    low = b & (~b + np.uint64(1))
-                    _bump(counts, over, base + table[(low * _DEBRUIJN) >> np.uint64(58)])
-                    b ^= low
+                _word_votes(b, word << 6, counts, over, table, True)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -230,8 +220,8 @@ def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, wid
             if inside:
                 _flush_box(seen, bx_lo, bx_hi, by_lo, by_hi, W, visit, over, table)
             else:
-                _flush(seen, seen_touched, n_seen, visit, over, table)
-            _flush_int(hit, hit_touched, n_hit, occupied, table)
+                _flush(seen, seen_touched, n_seen, visit, over, table, True)
+            _flush(hit, hit_touched, n_hit, occupied, over, table, False)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
