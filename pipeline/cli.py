@@ -1,4 +1,4 @@
-"""The ``cloudgrid`` command line: run, validate, stages, demo."""
+"""The ``cloudgrid`` command line: run, validate, stages, demo, compare."""
 
 from __future__ import annotations
 
@@ -65,6 +65,20 @@ def build_parser() -> argparse.ArgumentParser:
     p_online.add_argument("--pose-tolerance", type=float, default=0.05, metavar="UNITS",
                           help="keyframe motion that counts as a pose change (loop closure), map units")
 
+    p_cmp = sub.add_parser("compare", help="score a map_server map against a reference map (metrics JSON + "
+                           "overlay PNG)")
+    p_cmp.add_argument("map", help="map_server YAML of the map to score")
+    p_cmp.add_argument("reference", help="map_server YAML of the reference (ground truth)")
+    p_cmp.add_argument("--align", choices=("none", "similarity", "image"), default="none",
+                       help="none: shared frame; similarity: Umeyama on the trajectories in the NPZ beside each "
+                            "YAML; image: OpenCV ECC on the occupied cells (default none)")
+    p_cmp.add_argument("--resolution", type=float, metavar="UNITS",
+                       help="common cell size (default: the coarser of the two)")
+    p_cmp.add_argument("--motion", choices=("euclidean", "affine"), default="euclidean",
+                       help="ECC motion model for --align image")
+    p_cmp.add_argument("--rigid", action="store_true", help="--align similarity without scale")
+    p_cmp.add_argument("-o", "--output-dir", default=".", help="where MAP_vs_REF.json/.png go (default: .)")
+
     p_demo = sub.add_parser("demo", help="run the embedded default on a generated scene")
     _add_run_options(p_demo)
     p_demo.add_argument("--force", action="store_true", help="recompute every stage")
@@ -129,6 +143,20 @@ def main(argv: list[str] | None = None) -> int:
                            pose_tolerance=args.pose_tolerance)
             except ValueError as exc:
                 raise ConfigError(f"{args.config or 'demo'}: {exc}") from None
+            return 0
+        if args.command == "compare":
+            from stages.eval import REPORTED_METRICS, compare_map_files
+
+            if args.resolution is not None and not args.resolution > 0:
+                raise ConfigError(f"--resolution must be > 0 (got {args.resolution})")
+            comparison, metrics_path, overlay_path = compare_map_files(
+                args.map, args.reference, output_dir=args.output_dir, align=args.align,
+                resolution=args.resolution, image_motion=args.motion, estimate_scale=not args.rigid)
+            m = comparison.metrics
+            print(f"cloudgrid: {args.map} vs {args.reference} (align {args.align}, "
+                  f"{comparison.geometry.resolution:g} per cell)")
+            print("  " + " ".join(f"{k}={m[k]:.4g}" for k in REPORTED_METRICS))
+            print(f"  wrote: {metrics_path}, {overlay_path}")
             return 0
         if args.command in ("run", "demo"):
             set_progress(getattr(args, "progress", None))

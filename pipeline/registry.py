@@ -97,7 +97,7 @@ class StageSpec:
 
 _REGISTRY: dict[str, StageSpec] = {}
 _STAGE_MODULES = ("stages.load", "stages.transform", "stages.filter", "stages.classify", "stages.grid", "stages.post",
-                  "stages.export", "stages.rgbd", "stages.scan", "stages.logodds")
+                  "stages.export", "stages.rgbd", "stages.scan", "stages.logodds", "stages.eval")
 
 
 def stage(

@@ -1,6 +1,7 @@
 """``transform.*`` stages: put a cloud into the z-up map frame whose x-y plane is the ground.
 
-Plain functions: :func:`up_axis_basis`, :func:`to_ground_frame`, :func:`find_floor`, :func:`align_floor`.
+Plain functions: :func:`up_axis_basis`, :func:`to_ground_frame`, :func:`find_floor`, :func:`align_floor`,
+:func:`umeyama`, :func:`align_to_trajectory`.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from typing import Literal
 import numpy as np
 from pydantic import field_validator, model_validator
 
-from pipeline.errors import StageError
+from pipeline.errors import InputFileError, StageError
 from pipeline.registry import InputPath, StageParams, param, stage
 
 from .formats import read_gravity_down
@@ -250,4 +251,171 @@ def run_align_floor(inputs: dict, params: AlignFloorParams) -> dict:
     if cloud.n_points < 3:
         raise StageError("transform.align_floor", "cloud has fewer than 3 points (empty cloud?)")
     aligned, report = align_floor(cloud, params)
+    return {"cloud": aligned, "report": report}
+
+
+# --------------------------------------------------------------------------------------------------
+# transform.align_trajectory
+
+
+def umeyama(source: np.ndarray, target: np.ndarray, *, with_scale: bool = True
+            ) -> tuple[float, np.ndarray, np.ndarray]:
+    """The similarity ``target ≈ s R source + t`` of least squared error (Umeyama 1991), in any dimension.
+
+    Parameters
+    ----------
+    source, target : (N, D) float
+        Matched points (N ≥ D + 1, not all on one line), e.g. estimated and ground-truth positions.
+    with_scale : bool
+        Estimate the scale ``s`` (monocular SLAM); ``False`` fixes ``s = 1`` (a rigid transform).
+
+    Returns
+    -------
+    scale : float
+    rotation : (D, D) float64
+        A proper rotation (determinant +1).
+    translation : (D,) float64
+        In the target's units.
+
+    >>> s, R, t = umeyama(np.array([[0., 0], [1, 0], [0, 1]]), np.array([[1., 1], [1, 3], [-1, 1]]))
+    >>> round(s, 6), np.round(R, 6).tolist(), np.round(t, 6).tolist()
+    (2.0, [[0.0, -1.0], [1.0, 0.0]], [1.0, 1.0])
+    """
+    src = np.asarray(source, np.float64)
+    dst = np.asarray(target, np.float64)
+    if src.ndim != 2 or src.shape != dst.shape:
+        raise ValueError(f"source and target must be matched (N, D) arrays (got {src.shape} and {dst.shape})")
+    n, dim = src.shape
+    if n < dim + 1:
+        raise ValueError(f"a {dim}D similarity needs at least {dim + 1} matched points (got {n})")
+    mu_src, mu_dst = src.mean(axis=0), dst.mean(axis=0)
+    x, y = src - mu_src, dst - mu_dst
+    var_src = float((x * x).sum() / n)
+    if var_src <= 1e-18 * max(1.0, float(np.abs(src).max())) ** 2:
+        raise ValueError("the source points all coincide: no rotation or scale can be estimated")
+    u, d, vt = np.linalg.svd(y.T @ x / n)
+    if d[0] <= 0 or (d > 1e-9 * d[0]).sum() < dim - 1:
+        raise ValueError("the matched points are degenerate (all on one line): the rotation is not determined")
+    sign = np.ones(dim)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sign[-1] = -1.0
+    rotation = (u * sign) @ vt
+    scale = float((d * sign).sum() / var_src) if with_scale else 1.0
+    translation = mu_dst - scale * rotation @ mu_src
+    return scale, rotation, translation
+
+
+def apply_similarity(cloud: PointMap, scale: float, rotation: np.ndarray, translation: np.ndarray) -> PointMap:
+    """``p ↦ s R p + t`` on points and sensor positions; sensor rotations become ``R · R_frame``."""
+    return cloud.replace(points=scale * cloud.points @ rotation.T + translation,
+                         frame_position=scale * cloud.frame_position @ rotation.T + translation,
+                         frame_rotation=np.einsum("ij,njk->nik", rotation, cloud.frame_rotation))
+
+
+def read_ground_truth(path: str, fmt: str = "auto", times_path: str | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Timestamps ``(N,)`` and camera positions ``(N, 3)`` of a ground-truth trajectory.
+
+    TUM (8 columns) and KITTI (12 columns, times from ``times_path``) go through
+    :func:`stages.load.read_trajectory`. KITTI rows with a leading timestamp (13 columns,
+    ``t r11 r12 r13 tx ... tz``, as ``kitti_gt_poses/00.txt`` ships) are read here; ``times_path``,
+    when given, still supplies the timestamps.
+    """
+    from .formats import read_fixed_table, read_ragged_table
+    from .load import read_trajectory
+
+    _, counts, lines = read_ragged_table(path)
+    if counts.size == 0:
+        raise InputFileError(path, "no poses found (empty file?)")
+    if fmt in ("auto", "kitti") and counts[0] == 13:
+        rows, lines = read_fixed_table(path, 13, "a timestamped KITTI pose (t + 3x4 matrix, 13 numbers)")
+        mats = rows[:, 1:].reshape(-1, 3, 4)
+        err = np.abs(np.einsum("nij,nkj->nik", mats[:, :, :3], mats[:, :, :3]) - np.eye(3)).max(axis=(1, 2))
+        bad = np.flatnonzero(err > 1e-2)
+        if bad.size:
+            raise InputFileError(path, "rotation part is not orthonormal", int(lines[bad[0]]))
+        times = rows[:, 0].copy()
+        if times_path is not None:
+            times, _ = read_fixed_table(times_path, 1, "a timestamp")
+            times = times[:, 0]
+            if len(times) != len(rows):
+                raise InputFileError(times_path, f"has {len(times)} timestamps for {len(rows)} poses in {path}")
+        return times, mats[:, :, 3].copy()
+    if fmt == "auto" and counts[0] not in (8, 12):
+        raise InputFileError(path, f"cannot tell the trajectory format from {counts[0]} columns "
+                                   "(TUM has 8, KITTI 12, timestamped KITTI 13)", int(lines[0]))
+    times, positions, _ = read_trajectory(path, fmt, times_path)
+    return times, positions
+
+
+def align_to_trajectory(cloud: PointMap, gt_times: np.ndarray, gt_positions: np.ndarray, *,
+                        tolerance: float = 0.02, estimate_scale: bool = True
+                        ) -> tuple[PointMap, dict]:
+    """Map ``cloud`` into a ground-truth frame by the similarity between its frames and the poses.
+
+    Each frame is matched to the ground-truth pose nearest in time (within ``tolerance``, the
+    timestamps' unit, seconds); :func:`umeyama` on the matched camera centres gives ``s, R, t``,
+    which is applied to every point and frame.
+
+    Returns
+    -------
+    cloud : PointMap
+        In the ground-truth frame and its units (metres for KITTI / TUM ground truth).
+    report : dict
+        ``matched`` frames, ``unmatched`` frames, ``scale`` (ground-truth units per cloud unit),
+        ``rotation_deg`` (angle of R), ``ate_rmse`` (root-mean-square distance between the aligned and
+        the ground-truth positions, ground-truth units: the absolute trajectory error) and ``ate_max``.
+    """
+    from .load import match_timestamps
+
+    index = match_timestamps(np.asarray(cloud.frame_time, np.float64), np.asarray(gt_times, np.float64),
+                             tolerance)
+    ok = index >= 0
+    if ok.sum() < 3:
+        raise ValueError(f"only {int(ok.sum())} of {cloud.n_frames} frames match a ground-truth timestamp "
+                         f"within {tolerance} s (need 3): check 'tolerance', 'times' and that both "
+                         "trajectories are of one sequence")
+    src, dst = cloud.frame_position[ok], gt_positions[index[ok]]
+    scale, rotation, translation = umeyama(src, dst, with_scale=estimate_scale)
+    residual = np.linalg.norm(scale * src @ rotation.T + translation - dst, axis=1)
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0))))
+    report = {"matched": int(ok.sum()), "unmatched": int((~ok).sum()), "scale": round(scale, 6),
+              "rotation_deg": round(angle, 3), "ate_rmse": round(float(np.sqrt(np.mean(residual ** 2))), 6),
+              "ate_max": round(float(residual.max()), 6)}
+    return apply_similarity(cloud, scale, rotation, translation), report
+
+
+class AlignTrajectoryParams(StageParams):
+    trajectory: InputPath = param(description="ground-truth trajectory: TUM, KITTI 3x4 rows, or KITTI rows "
+                                              "with a leading timestamp (13 numbers)")
+    format: Literal["auto", "tum", "kitti"] = param("auto", description="trajectory format (auto: by columns)")
+    times: InputPath | None = param(None, description="KITTI times.txt: one timestamp per pose (12-column "
+                                                      "files without it are matched by row index)")
+    tolerance: float = param(0.02, unit="s", ge=0, description="max |t_frame - t_pose| to match a frame")
+    estimate_scale: bool = param(True, description="estimate the scale (monocular SLAM); false: rigid only")
+    up: Literal["auto", "+x", "-x", "+y", "-y", "+z", "-z"] = param(
+        "auto", description="up axis of the ground-truth world (auto: keep the cloud's; KITTI/ORB: -y)")
+    units: Literal["m", "slam", "keep"] = param("m", description="units of the ground truth")
+
+
+@stage("transform.align_trajectory", version=1, params=AlignTrajectoryParams, inputs=("cloud",),
+       outputs=("cloud",),
+       description="Similarity (Umeyama: scale, rotation, translation) from the frames to ground-truth poses "
+                   "matched by timestamp; maps the whole cloud into the ground-truth frame")
+def run_align_trajectory(inputs: dict, params: AlignTrajectoryParams) -> dict:
+    cloud: PointMap = inputs["cloud"]
+    if cloud.n_frames < 3:
+        raise StageError("transform.align_trajectory", f"the cloud has {cloud.n_frames} frames (need 3)")
+    if not np.isfinite(cloud.frame_position).all():
+        raise StageError("transform.align_trajectory", "cloud has non-finite frame positions")
+    gt_times, gt_positions = read_ground_truth(params.trajectory, params.format, params.times)
+    try:
+        aligned, report = align_to_trajectory(cloud, gt_times, gt_positions, tolerance=params.tolerance,
+                                              estimate_scale=params.estimate_scale)
+    except ValueError as exc:
+        raise StageError("transform.align_trajectory", str(exc)) from None
+    if params.up != "auto":
+        aligned = aligned.replace(up=params.up)
+    if params.units != "keep":
+        aligned = aligned.replace(units=params.units)
     return {"cloud": aligned, "report": report}
