@@ -143,12 +143,15 @@ def read_tum_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def read_kitti_trajectory(path: str | Path, times_path: str | Path | None = None
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """KITTI trajectory: 12 numbers per row, the 3×4 camera→world matrix, row-major.
+    """KITTI trajectory: 12 numbers per row, the 3×4 camera→world matrix, row-major; or 13, a timestamp
+    followed by the matrix (as some tools write it).
 
-    Timestamps come from ``times_path`` (one per line, KITTI ``times.txt``) or are the row indices.
+    Timestamps come from ``times_path`` (one per line, KITTI ``times.txt``), else from the rows' own
+    timestamps (13 columns), else are the row indices.
     """
-    rows, lines = read_fixed_table(path, 12, "a KITTI pose (3x4 matrix, 12 numbers)")
-    mats = rows.reshape(-1, 3, 4)
+    rows, lines = read_fixed_table(path, (12, 13), "a KITTI pose (3x4 matrix, 12 numbers, or t + 12)")
+    own_times = rows[:, 0].copy() if rows.shape[1] == 13 else None
+    mats = rows[:, -12:].reshape(-1, 3, 4)
     rotations = mats[:, :, :3]
     err = np.abs(np.einsum("nij,nkj->nik", rotations, rotations) - np.eye(3)).max(axis=(1, 2))
     bad = np.flatnonzero(err > 1e-2)
@@ -163,22 +166,24 @@ def read_kitti_trajectory(path: str | Path, times_path: str | Path | None = None
         times = times[:, 0]
         if len(times) != len(rows):
             raise InputFileError(times_path, f"has {len(times)} timestamps for {len(rows)} poses in {path}")
+    elif own_times is not None:
+        times = own_times
     else:
         times = np.arange(len(rows), dtype=np.float64)
     return times, mats[:, :, 3].copy(), rotations.copy()
 
 
 def sniff_trajectory_format(path: str | Path) -> str:
-    """``"tum"`` (8 columns) or ``"kitti"`` (12 columns), from the first data line."""
+    """``"tum"`` (8 columns) or ``"kitti"`` (12 columns, or 13 with a timestamp), from the first data line."""
     _, counts, lines = read_ragged_table(path)
     if counts.size == 0:
         raise InputFileError(path, "no poses found (empty file?)")
     if counts[0] == 8:
         return "tum"
-    if counts[0] == 12:
+    if counts[0] in (12, 13):
         return "kitti"
     raise InputFileError(path, f"cannot tell the trajectory format from {counts[0]} columns "
-                               "(TUM has 8, KITTI 12)", int(lines[0]))
+                               "(TUM has 8, KITTI 12 or 13)", int(lines[0]))
 
 
 def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

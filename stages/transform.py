@@ -11,7 +11,7 @@ from typing import Literal
 import numpy as np
 from pydantic import field_validator, model_validator
 
-from pipeline.errors import InputFileError, StageError
+from pipeline.errors import StageError
 from pipeline.registry import InputPath, StageParams, param, stage
 
 from .formats import read_gravity_down
@@ -314,36 +314,11 @@ def apply_similarity(cloud: PointMap, scale: float, rotation: np.ndarray, transl
 
 def read_ground_truth(path: str, fmt: str = "auto", times_path: str | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Timestamps ``(N,)`` and camera positions ``(N, 3)`` of a ground-truth trajectory.
-
-    TUM (8 columns) and KITTI (12 columns, times from ``times_path``) go through
-    :func:`stages.load.read_trajectory`. KITTI rows with a leading timestamp (13 columns,
-    ``t r11 r12 r13 tx ... tz``, as ``kitti_gt_poses/00.txt`` ships) are read here; ``times_path``,
-    when given, still supplies the timestamps.
-    """
-    from .formats import read_fixed_table, read_ragged_table
+    """Timestamps ``(N,)`` and camera positions ``(N, 3)`` of a ground-truth trajectory: TUM (8 columns)
+    or KITTI (12 columns with times from ``times_path``, or 13 with a leading timestamp, as
+    ``kitti_gt_poses/00.txt`` ships), through :func:`stages.load.read_trajectory`."""
     from .load import read_trajectory
 
-    _, counts, lines = read_ragged_table(path)
-    if counts.size == 0:
-        raise InputFileError(path, "no poses found (empty file?)")
-    if fmt in ("auto", "kitti") and counts[0] == 13:
-        rows, lines = read_fixed_table(path, 13, "a timestamped KITTI pose (t + 3x4 matrix, 13 numbers)")
-        mats = rows[:, 1:].reshape(-1, 3, 4)
-        err = np.abs(np.einsum("nij,nkj->nik", mats[:, :, :3], mats[:, :, :3]) - np.eye(3)).max(axis=(1, 2))
-        bad = np.flatnonzero(err > 1e-2)
-        if bad.size:
-            raise InputFileError(path, "rotation part is not orthonormal", int(lines[bad[0]]))
-        times = rows[:, 0].copy()
-        if times_path is not None:
-            times, _ = read_fixed_table(times_path, 1, "a timestamp")
-            times = times[:, 0]
-            if len(times) != len(rows):
-                raise InputFileError(times_path, f"has {len(times)} timestamps for {len(rows)} poses in {path}")
-        return times, mats[:, :, 3].copy()
-    if fmt == "auto" and counts[0] not in (8, 12):
-        raise InputFileError(path, f"cannot tell the trajectory format from {counts[0]} columns "
-                                   "(TUM has 8, KITTI 12, timestamped KITTI 13)", int(lines[0]))
     times, positions, _ = read_trajectory(path, fmt, times_path)
     return times, positions
 

@@ -82,11 +82,27 @@ def test_non_finite_keyframe_is_refused():
         mapper.integrate(0.0, [np.nan, 0, 0], np.eye(3), np.zeros((1, 3)))
 
 
+ROOM_CONFIG = """\
+output_dir: out
+stages:
+  - stage: load.synthetic_room
+    params: {keyframes: 50, points: 1500}
+  - stage: transform.ground_frame
+  - stage: grid.counters
+    params: {resolution: 0.05, padding: 0.5}
+  - stage: post.probability
+  - stage: post.threshold
+  - stage: export.map_server
+  - stage: export.png
+"""
+
+
 def test_cli_online_writes_snapshots_and_latencies(tmp_path, capsys):
+    config = tmp_path / "room.yaml"
+    config.write_text(ROOM_CONFIG)
     out = tmp_path / "online"
-    code = main(["online", "-o", str(out), "--cache-dir", str(tmp_path / "cache"), "--snapshot-every", "20",
-                 "--rebuild-every", "25", "--set", "load.synthetic_room.keyframes=50",
-                 "--set", "load.synthetic_room.points=1500"])
+    code = main(["online", str(config), "-o", str(out), "--cache-dir", str(tmp_path / "cache"),
+                 "--snapshot-every", "20", "--rebuild-every", "25"])
     assert code == 0
     printed = capsys.readouterr().out
     assert "REBUILD at keyframe 25" in printed and "REBUILD at keyframe 50" in printed
@@ -98,6 +114,5 @@ def test_cli_online_writes_snapshots_and_latencies(tmp_path, capsys):
     assert (out / "map.yaml").is_file() and (out / "map.png").is_file()
     # the final online map is the batch map of the same config
     batch = tmp_path / "batch"
-    assert main(["run", "-o", str(batch), "--cache-dir", str(tmp_path / "cache"),
-                 "--set", "load.synthetic_room.keyframes=50", "--set", "load.synthetic_room.points=1500"]) == 0
+    assert main(["run", str(config), "-o", str(batch), "--cache-dir", str(tmp_path / "cache")]) == 0
     assert (out / "map.pgm").read_bytes() == (batch / "map.pgm").read_bytes()
