@@ -291,3 +291,14 @@ def test_orbslam_map_points_malformed(tmp_path, bad_line, message):
 def test_orbslam_map_points_empty(tmp_path):
     p = write(tmp_path / "pts.txt", "\n# c\n")
     raises_at(p, None, read_orbslam_map_points, p, match="empty file")
+
+
+def test_kitti_trajectory_with_a_leading_timestamp(tmp_path):
+    # 13 columns: t, then the 3x4 matrix (kitti_gt_poses/00.txt is written so)
+    path = tmp_path / "gt.txt"
+    path.write_text("0.0 1 0 0 1.5 0 1 0 2.5 0 0 1 3.5\n0.1 1 0 0 4.5 0 1 0 5.5 0 0 1 6.5\n")
+    times, positions, rotations = read_kitti_trajectory(path)
+    assert times.tolist() == [0.0, 0.1]
+    assert positions.tolist() == [[1.5, 2.5, 3.5], [4.5, 5.5, 6.5]]
+    assert np.allclose(rotations, np.eye(3))
+    assert sniff_trajectory_format(path) == "kitti"
