@@ -15,9 +15,10 @@ import yaml
 from . import __version__
 from .config import load_config
 from .errors import CloudgridError, ConfigError
+from .fsutil import atomic_write_text
 from .progress import set_progress
 from .registry import all_stages, did_you_mean, path_role
-from .runner import run_pipeline
+from .runner import metrics_table, run_pipeline
 
 DEMO_CONFIG = "demo.yaml"
 
@@ -164,9 +165,13 @@ def main(argv: list[str] | None = None) -> int:
             cfg = load_config(config, overrides=args.overrides, output_dir=args.output_dir,
                               cache_dir=args.cache_dir)
             result = run_pipeline(cfg, force=args.force, use_cache=not getattr(args, "no_cache", False))
-            files = [str(Path(p)) for p in result.files]
+            table = metrics_table(result)
+            if table:  # the scores of every comparison, side by side
+                path = atomic_write_text(cfg.output_dir / "metrics.md", table)
+                print("\n" + table.rstrip() + f"\n  (also in {path})")
+            files = [Path(p) for p in result.files]
             if files:
-                print("  wrote: " + ", ".join(files))
+                print(f"  wrote {len(files)} files in {cfg.output_dir}: " + ", ".join(p.name for p in files))
             return 0
     except CloudgridError as exc:
         for line in str(exc).splitlines():

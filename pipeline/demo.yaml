@@ -1,20 +1,98 @@
-# The embedded default: a generated room with boxes and a keyframe loop (no data, no download).
-description: synthetic room, ORB-style sparse map → map_server PGM+YAML and a preview PNG
+# The embedded default (`cloudgrid demo`): a generated building, mapped two ways and scored against its
+# exact ground truth. No data, no download; paths are relative to the working directory.
+#
+# scene:   load.synthetic: four rooms joined by doorways, furniture of several heights (a table a robot
+#          fits under, shelves it does not), a camera loop through the doorways. It renders Kinect-like
+#          depth frames, casts laser scans, samples ORB-like feature points on the edges and corners, and
+#          rasterises the exact occupancy for the robot's height band (0.10 … 0.60 m), known where the
+#          depth camera saw (the "observed area").
+# sparse:  the feature points, as a visual SLAM map would hold them → height band → ray casting into
+#          visit/occupied counters → p_free → free/occupied/unknown.
+# depth:   the depth frames → a level scan of the same band (pointcloud_to_laserscan style) → log-odds
+#          with the inverse range sensor model → free/occupied/unknown.
+# scores:  each map against the truth, and the sparse map against the depth map (eval.compare: JSON +
+#          overlay PNG); each map as map_server PGM + YAML and a PNG preview.
+description: synthetic building → sparse feature map and Kinect-depth map, scored against the exact ground truth
 output_dir: cloudgrid-demo
 stages:
-  - stage: load.synthetic_room
-    params: {seed: 0, keyframes: 60, points: 6000, noise: 0.01}
-  - stage: transform.ground_frame
-    params: {up: "-y"}
+  - stage: load.synthetic
+    name: scene
+    params:
+      seed: 0
+      rooms_x: 2
+      rooms_y: 2
+      frames: 90                 # depth frames and laser scans along the loop
+      keyframes: 45              # keyframes of the sparse map
+      min_obstacle_height: 0.10  # the robot's band, m above the floor: the table top (0.71-0.75 m) is above
+      max_obstacle_height: 0.60  #   it, so the floor under the table is free; shelves have a plinth: occupied
+      reference_area: observed   # the truth is known where the depth camera saw the floor or an obstacle
+  # -- the sparse feature map (ORB-SLAM grid mapping)
+  - stage: classify.height
+    name: sparse.band
+    inputs: {cloud: scene}
+    params: {reference: floor, min_obstacle_height: 0.10, max_obstacle_height: 0.60}
   - stage: grid.counters
+    name: sparse.counters
     params: {resolution: 0.05, extent: auto, padding: 0.5, local_counters: true}
   - stage: post.probability
+    name: sparse.probability
     params: {visit_thresh: 0}
   - stage: post.threshold
+    name: sparse.map
     params: {free_thresh: 0.55, occupied_thresh: 0.50}
+  # -- the Kinect-depth map (the depth camera as a 2D laser)
+  - stage: transform.depth_to_scan
+    name: depth.scan
+    inputs: {depth: scene}
+    params:
+      method: band
+      min_height: 0.10           # the same band, heights above the floor (z = 0 in the scene)
+      max_height: 0.60
+      height_ref: map
+      range_min: 0.4             # m: the Kinect's valid range
+      range_max: 6.0
+      pixel_stride: 2
+      angle_min: -0.65           # rad: a little wider than the image's ±0.55, since a camera looking
+      angle_max: 0.65            #   down sees the floor corners at larger bearings
+      angle_increment: 0.0017
+  - stage: grid.logodds
+    name: depth.logodds
+    inputs: {scans: depth.scan}
+    params: {resolution: 0.05, extent: auto, padding: 0.5, z_max: 6.0, alpha: 0.05, l_occ: 0.85, l_free: -0.4}
+  - stage: post.threshold
+    name: depth.map
+    params: {free_thresh: 0.75, occupied_thresh: 0.25}
+  # -- scores
+  - stage: eval.compare
+    name: score.sparse_vs_truth
+    inputs: {ternary: sparse.map, reference: scene}
+    params: {metrics: sparse_vs_truth.json, overlay: sparse_vs_truth.png}
+  - stage: eval.compare
+    name: score.depth_vs_truth
+    inputs: {ternary: depth.map, reference: scene}
+    params: {metrics: depth_vs_truth.json, overlay: depth_vs_truth.png}
+  - stage: eval.compare
+    name: score.sparse_vs_depth
+    inputs: {ternary: sparse.map, reference: depth.map}
+    params: {metrics: sparse_vs_depth.json, overlay: sparse_vs_depth.png}
+  # -- the maps
   - stage: export.map_server
-    params: {path: map.yaml}
+    name: sparse.export
+    inputs: {ternary: sparse.map}
+    params: {path: sparse_map.yaml}
   - stage: export.png
-    params: {path: map.png}
-  - stage: export.npz
-    params: {path: map.npz}
+    name: sparse.png
+    inputs: {ternary: sparse.map}
+    params: {path: sparse_map.png}
+  - stage: export.map_server
+    name: depth.export
+    inputs: {ternary: depth.map}
+    params: {path: depth_map.yaml}
+  - stage: export.png
+    name: depth.png
+    inputs: {ternary: depth.map}
+    params: {path: depth_map.png}
+  - stage: export.png
+    name: truth.png
+    inputs: {ternary: scene}     # the exact ground truth (observed area), drawn like a map
+    params: {path: truth.png}

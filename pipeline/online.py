@@ -259,22 +259,26 @@ def _split_at_grid(cfg):
     raise ValueError("the config has no grid.counters stage to run online")
 
 
-def _finish(counters: CounterGrid, later, *, snapshot_path=None) -> dict:
-    """Run the stages after grid.counters on ``counters`` (only export.map_server, to
-    ``snapshot_path``, when a snapshot is asked for). Returns the artifacts."""
-    board = {"counters": counters}
+def _finish(counters: CounterGrid, grid_name: str, later, upstream: dict, *, snapshot_path=None) -> dict:
+    """Run the stages downstream of the grid stage on ``counters``, following the config's wiring
+    (``upstream``: the outputs of the stages before it, by stage name). Stages of other branches are
+    left out. With ``snapshot_path`` only the map_server export runs, writing there. Returns the
+    outputs by stage name."""
+    outputs = {**upstream, grid_name: {"counters": counters}}
+    downstream = {grid_name}
     for sc in later:
+        sources = set(sc.inputs.values())
+        if not (sources & downstream) or not sources <= outputs.keys():
+            continue
         if sc.spec.sink and snapshot_path is not None and sc.spec.name != "export.map_server":
             continue
         params = sc.params
         if snapshot_path is not None and sc.spec.name == "export.map_server":
             params = params.model_copy(update={"path": str(snapshot_path)})
-        inputs = {kind: board[kind] for kind in (*sc.spec.inputs, *sc.spec.optional_inputs) if kind in board}
-        if "counters" in sc.inputs and sc.inputs["counters"] == "grid.counters":
-            inputs["counters"] = counters  # a stage wired to the raw counters gets them
-        out = sc.spec.run(inputs, params)
-        board.update({k: v for k, v in out.items() if k != "report"})
-    return board
+        inputs = {kind: outputs[src][sc.input_kinds.get(kind, kind)] for kind, src in sc.inputs.items()}
+        outputs[sc.name] = sc.spec.run(inputs, params)
+        downstream.add(sc.name)
+    return outputs
 
 
 def run_online(cfg, *, snapshot_every: int = 100, rebuild_every: int = 0, pose_tolerance: float = 0.05,
@@ -282,9 +286,10 @@ def run_online(cfg, *, snapshot_every: int = 100, rebuild_every: int = 0, pose_t
     """Replay the keyframes of a pipeline config through an :class:`IncrementalMapper`.
 
     The stages before ``grid.counters`` run as in batch (cached); its params set up the mapper; the
-    stages after it turn the counters into maps: every ``snapshot_every`` keyframes a map_server
-    snapshot ``online/snapshot_<k>.yaml``, and at the end the config's own outputs. Per-keyframe
-    latencies go to ``online/latency.csv``. Returns summary statistics.
+    stages downstream of it (other branches are left out) turn the counters into maps: every
+    ``snapshot_every`` keyframes a map_server snapshot ``online/snapshot_<k>.yaml``, and at the end the
+    config's own outputs. Per-keyframe latencies go to ``online/latency.csv``. Returns summary
+    statistics.
     """
     import dataclasses
 
@@ -321,7 +326,7 @@ def run_online(cfg, *, snapshot_every: int = 100, rebuild_every: int = 0, pose_t
         n = update.index + 1
         if snapshot_every and (n % snapshot_every == 0 or n == cloud.n_frames):
             path = online_dir / f"snapshot_{n:06d}.yaml"
-            _finish(mapper.counters(), later, snapshot_path=path)
+            _finish(mapper.counters(), grid_stage.name, later, result.outputs, snapshot_path=path)
             if echo:
                 w = np.array(window) * 1e3
                 echo(f"    keyframe {n:>6}/{cloud.n_frames}  latency median {np.median(w):.2f} ms, "
@@ -334,7 +339,7 @@ def run_online(cfg, *, snapshot_every: int = 100, rebuild_every: int = 0, pose_t
     start = time.perf_counter()
     mapper.rebuild(count=False)
     rebuild_seconds = time.perf_counter() - start
-    board = _finish(mapper.counters(), later)
+    board = _finish(mapper.counters(), grid_stage.name, later, result.outputs)
     lat = np.array(latencies) * 1e3
     stats = {"keyframes": len(latencies), "median_ms": float(np.median(lat)), "p95_ms": float(np.percentile(lat, 95)),
              "max_ms": float(lat.max()), "rebuilds": mapper.rebuilds, "full_rebuild_s": rebuild_seconds}

@@ -27,8 +27,9 @@ from .errors import ConfigError
 # Artifact kinds a stage may consume or produce.
 KINDS = ("cloud", "counters", "probability", "ternary", "files", "depth", "scans", "reference")
 #: an input of the key's kind may be wired explicitly (``inputs: {reference: stage}``) to a stage that
-#: produces one of these kinds instead: any ternary map can serve as the reference of a comparison
-STANDS_IN = {"reference": ("ternary",)}
+#: produces one of these kinds instead: any ternary map can serve as the reference of a comparison, and
+#: a reference (ground truth) can be exported or drawn like any ternary map
+STANDS_IN = {"reference": ("ternary",), "ternary": ("reference",)}
 
 
 class StageParams(BaseModel):
@@ -97,7 +98,8 @@ class StageSpec:
 
 _REGISTRY: dict[str, StageSpec] = {}
 _STAGE_MODULES = ("stages.load", "stages.transform", "stages.filter", "stages.classify", "stages.grid", "stages.post",
-                  "stages.export", "stages.rgbd", "stages.scan", "stages.logodds", "stages.eval")
+                  "stages.export", "stages.rgbd", "stages.scan", "stages.logodds", "stages.eval",
+                  "stages.scene", "stages.keypoints")
 
 
 def stage(

@@ -118,6 +118,22 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
     return RunResult(config, outputs, records)
 
 
+def metrics_table(result: RunResult) -> str | None:
+    """A Markdown table of every ``eval.compare`` stage's metrics in a run (None if there is none)."""
+    from stages.eval import REPORTED_METRICS
+
+    rows = [r for r in result.records if r.stage == "eval.compare"]
+    if not rows:
+        return None
+    lines = ["| comparison | " + " | ".join(REPORTED_METRICS) + " |",
+             "|---|" + "---|" * len(REPORTED_METRICS)]
+    for r in rows:
+        values = [r.report.get(k) for k in REPORTED_METRICS]
+        cells = [f"{v:.3f}" if isinstance(v, float) else str(v) for v in values]
+        lines.append(f"| {r.name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _relative(path: str) -> str:
     try:
         return str(Path(path).resolve().relative_to(Path.cwd()))

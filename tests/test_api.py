@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 import pipeline
-from pipeline.cli import demo_config, main
+from pipeline.cli import main
 from stages.grid import auto_geometry, count_observations
 from stages.load import load_orbslam_dump
 from stages.post import free_probability, ternary_from_p_free
@@ -56,19 +58,21 @@ def test_ground_frame_is_right_handed_with_map_x_world_x():
     assert np.allclose(up_axis_basis("-y") @ [0, 0, 1], [0, 1, 0])
 
 
-def test_demo_maps_the_room(tmp_path, capsys):
+def test_demo_maps_scores_and_writes_everything(tmp_path, capsys, nav2):
     code = main(["demo", "-o", str(tmp_path / "demo"), "--cache-dir", str(tmp_path / "cache")])
     assert code == 0
-    assert {p.name for p in (tmp_path / "demo").iterdir()} == {"map.yaml", "map.pgm", "map.png", "map.npz"}
-    data = np.load(tmp_path / "demo" / "map.npz")
-    cfg = demo_config()
-    room_x, room_y = 10.0, 6.0
-    assert "room_x" not in cfg["stages"][0]["params"]  # the defaults below are the scene's
-    origin, res, cells = data["origin"], float(data["resolution"]), data["ternary"]
-    # the middle of the room between the island and the walls is free; the walls are occupied
-    def cell(x, y):
-        return cells[int((y - origin[1]) / res), int((x - origin[0]) / res)]
-
-    assert cell(room_x / 2, 0.9) == FREE and cell(2.0, room_y / 2) == FREE
-    wall_row = cells[int((0.0 - origin[1]) / res) - 1: int((0.0 - origin[1]) / res) + 2]
-    assert (wall_row == OCCUPIED).any(axis=0).mean() > 0.5
+    out = tmp_path / "demo"
+    expected = {f"{m}_map.{ext}" for m in ("sparse", "depth") for ext in ("yaml", "pgm", "png")}
+    expected |= {f"{a}_vs_{b}.{ext}" for a, b in (("sparse", "truth"), ("depth", "truth"), ("sparse", "depth"))
+                 for ext in ("json", "png")}
+    expected |= {"truth.png", "metrics.md"}
+    assert {p.name for p in out.iterdir()} == expected
+    printed = capsys.readouterr().out
+    assert "| score.depth_vs_truth |" in printed  # the metrics table
+    depth = json.loads((out / "depth_vs_truth.json").read_text())["metrics"]
+    assert depth["accuracy"] >= 0.95 and depth["completeness"] >= 0.90
+    for name in ("sparse_map", "depth_map"):
+        loaded = nav2.load_map(out / f"{name}.yaml")
+        assert (loaded.data == 0).sum() > 1000 and (loaded.data == 100).sum() > 50
+    assert main(["run", "-o", str(tmp_path / "again"), "--cache-dir", str(tmp_path / "cache")]) == 0
+    assert (tmp_path / "again" / "depth_map.pgm").read_bytes() == (out / "depth_map.pgm").read_bytes()
