@@ -89,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
 def _type_name(annotation: object) -> str:
     if typing.get_origin(annotation) is typing.Literal:
         return "|".join(str(a) for a in typing.get_args(annotation))
+    if typing.get_origin(annotation) is typing.Annotated:
+        return _type_name(typing.get_args(annotation)[0])
+    if typing.get_origin(annotation) is tuple:
+        return "[" + ", ".join(_type_name(a) for a in typing.get_args(annotation)) + "]"
     args = [a for a in typing.get_args(annotation) if a is not type(None)]
     if args and typing.get_origin(annotation) in (typing.Union, types.UnionType):
         return _type_name(args[0]) + "?"

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from .errors import ConfigError
 
@@ -51,6 +51,16 @@ class _PathRole:
 InputPath = Annotated[str, _PathRole("input")]
 #: A param that names a file the stage writes: resolved relative to the run's ``output_dir``.
 OutputPath = Annotated[str, _PathRole("output")]
+def _vector3_from_list(value: Any) -> Any:
+    if isinstance(value, list | tuple):  # YAML has no tuples; the items are still checked strictly
+        if len(value) != 3:
+            raise ValueError(f"must be 3 numbers x, y, z (got {len(value)})")
+        return tuple(value)
+    return value
+
+
+#: A 3-vector param (a direction, a gravity vector), written in YAML as a list ``[x, y, z]``.
+Vector3 = Annotated[tuple[float, float, float], BeforeValidator(_vector3_from_list)]
 #: A param that names a data file *or folder* (a sequence of images): resolved relative to the config
 #: file, must exist; a folder is keyed in the cache by its listing (names and sizes), a file by content.
 InputLocation = Annotated[str, _PathRole("input_location")]

@@ -36,11 +36,11 @@ from typing import Literal
 
 import cv2
 import numpy as np
-from pydantic import computed_field, field_validator, model_validator
+from pydantic import computed_field, model_validator
 
 from pipeline.errors import InputFileError, StageError
 from pipeline.progress import track
-from pipeline.registry import InputLocation, InputPath, StageParams, param, stage
+from pipeline.registry import InputLocation, InputPath, StageParams, Vector3, param, stage
 
 from .formats import (
     quaternion_xyzw_to_matrix,
@@ -602,7 +602,7 @@ class RgbdParams(StageParams):
                                                                 "'fx fy cx cy' (instead of fx..cy)")
     gravity_file: InputPath | None = param(None, description="world gravity vector, pointing down "
                                                              "(7-Scenes gravity-direction.txt): up = -gravity")
-    gravity: tuple[float, float, float] | None = param(None, description="the gravity vector itself")
+    gravity: Vector3 | None = param(None, description="the gravity vector itself")
     up: Literal["auto", "+x", "-x", "+y", "-y", "+z", "-z"] = param(
         "auto", description="world up axis without gravity (auto: 7scenes/generic -y, tum +z)")
     output: Literal["points", "depth", "both"] = param(
@@ -613,15 +613,6 @@ class RgbdParams(StageParams):
         "floor", description="band heights above the floor, relative to the camera, or the map z")
     floor_height: float | None = param(None, unit="m", description="map z of the floor (default: estimated)")
     threads: int = param(0, ge=0, le=256, description="frames decoded in parallel (0 = all cores)")
-
-    @field_validator("gravity", mode="before")
-    @classmethod
-    def _gravity_vector(cls, value):
-        if isinstance(value, list):  # YAML has no tuples; the items are still checked strictly
-            if len(value) != 3:
-                raise ValueError("'gravity' must be 3 numbers gx, gy, gz")
-            return tuple(value)
-        return value
 
     @model_validator(mode="after")
     def _consistent(self) -> RgbdParams:

@@ -9,10 +9,10 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import field_validator, model_validator
+from pydantic import model_validator
 
 from pipeline.errors import StageError
-from pipeline.registry import InputPath, StageParams, param, stage
+from pipeline.registry import InputPath, StageParams, Vector3, param, stage
 
 from .formats import read_gravity_down
 from .types import PointMap
@@ -170,7 +170,7 @@ class AlignFloorParams(StageParams):
         "ransac", description="ransac: find the floor plane; gravity: up = -gravity; axis: the loader's up axis")
     up: Literal["auto", "+x", "-x", "+y", "-y", "+z", "-z"] = param(
         "auto", description="up axis (axis method) or the hint RANSAC checks tilt against; auto = loader's")
-    gravity: tuple[float, float, float] | None = param(None, description="gravity (world frame, pointing down)")
+    gravity: Vector3 | None = param(None, description="gravity (world frame, pointing down)")
     gravity_file: InputPath | None = param(None, description="file with the gravity vector "
                                                              "(7-Scenes' gravity-direction.txt)")
     find_height: bool = param(True, description="gravity/axis: also find the floor height with RANSAC")
@@ -181,15 +181,6 @@ class AlignFloorParams(StageParams):
     seed: int = param(0, ge=0, description="RANSAC random seed (results are reproducible)")
     on_failure: Literal["error", "axis"] = param(
         "error", description="no plausible floor: stop with an error, or fall back to the up axis alone")
-
-    @field_validator("gravity", mode="before")
-    @classmethod
-    def _gravity_vector(cls, value):
-        if isinstance(value, list | tuple):  # YAML has no tuples; the items are still checked strictly
-            if len(value) != 3:
-                raise ValueError("'gravity' must be 3 numbers gx, gy, gz")
-            return tuple(value)
-        return value
 
     @model_validator(mode="after")
     def _gravity_given(self) -> AlignFloorParams:
