@@ -26,6 +26,7 @@ DUMP = ROOT.parent / "shared" / "data" / "orbslam2_seed" / "kitti00"
 
 def load_cloud():
     from stages.load import load_orbslam_dump
+
     from stages.transform import to_ground_frame
 
     cloud, _ = load_orbslam_dump(DUMP / "kitti_00_key_frame_trajectory.txt",
@@ -76,8 +77,9 @@ def main() -> None:
     if not DUMP.is_dir():
         print(f"{DUMP} is absent")
         sys.exit(0)
-    from stages.grid import auto_geometry
     from stages.types import FREE, OCCUPIED
+
+    from stages.grid import auto_geometry
 
     cloud = load_cloud()
     if args.keyframes:

@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import workloads  # noqa: E402
+import workloads
 
-from stages.grid import cast_counters  # noqa: E402
+from stages.grid import cast_counters
 
 
 def python_bresenham(visit: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> None:

@@ -18,9 +18,9 @@ stages:
       stride: 1                # every frame of the 200 shipped (every 5th of the recording)
       pixel_stride: 2          # every 2nd pixel along both axes
       voxel_size: 0.02         # m, per frame
-      min_height: 0.10         # m above the floor: lower points are floor (free evidence)
-      max_height: 1.20         # m above the floor: higher points are ignored
-      height_ref: floor
+      min_obstacle_height: 0.10         # m above the floor: lower points are floor (free evidence)
+      max_obstacle_height: 1.20         # m above the floor: higher points are ignored
+      height_reference: floor
   - stage: grid.logodds
     params:
       resolution: 0.05

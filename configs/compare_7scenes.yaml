@@ -34,9 +34,9 @@ stages:
       match_frames: 2          # each frame is matched with the next two (every 5th recorded frame)
       merge_distance: 0.05     # m: a match whose lifted points are farther apart is rejected
       min_observations: 2      # points seen by a single frame are dropped
-      min_height: 0.10         # m above the floor: lower points are floor (free evidence)
-      max_height: 1.20         # m above the floor: higher points are ignored
-      height_ref: floor
+      min_obstacle_height: 0.10         # m above the floor: lower points are floor (free evidence)
+      max_obstacle_height: 1.20         # m above the floor: higher points are ignored
+      height_reference: floor
   - stage: grid.counters
     name: sparse.counters
     inputs: {cloud: sparse.keypoints}
@@ -66,9 +66,9 @@ stages:
       depth_trunc: 4.0
       pixel_stride: 2
       voxel_size: 0.02
-      min_height: 0.10
-      max_height: 1.20
-      height_ref: floor
+      min_obstacle_height: 0.10
+      max_obstacle_height: 1.20
+      height_reference: floor
   - stage: grid.logodds
     name: dense.logodds
     inputs: {cloud: dense.depth}

@@ -18,7 +18,7 @@ stages:
     params: {up: auto}
   - stage: classify.height                 # heights in the observing camera's frame, as the source did
     params:
-      reference: sensor
+      height_reference: sensor
       min_obstacle_height: -0.25           # the lowest tenth of the points (the corridor floor): ground
       max_obstacle_height: 0.5
   - stage: classify.slope                  # normal_thresh 30°: anything within 60° of horizontal is ground

@@ -16,7 +16,7 @@ stages:
     params: {up: auto, scale: 1.0}
   - stage: classify.height                 # the source's test: height in the observing camera's frame
     params:
-      reference: sensor
+      height_reference: sensor
       min_obstacle_height: -0.06           # road points sit ~0.09 below the camera: lower = ground
       max_obstacle_height: 0.5             # far above the camera (tree tops, facades): ignored
   - stage: classify.slope                  # horizontal surfaces (normal within 15° of up) are ground

@@ -25,7 +25,7 @@ stages:
     params: {up: auto, scale: 1.0}
   - stage: classify.height                  # heights relative to the observing cameras, metres
     params:
-      reference: sensor
+      height_reference: sensor
       min_obstacle_height: -1.0             # the road is ~1.65 m below the camera: lower = ground
       max_obstacle_height: 8.0              # tree tops and facades far above the car: ignored
   - stage: classify.slope

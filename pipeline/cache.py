@@ -21,11 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from .fsutil import atomic_path, atomic_write_text
+from stages.io.files import atomic_path, atomic_write_text
+
 from .registry import StageParams, StageSpec, path_role
 
-FORMAT = 1
-_ALLOWED_MODULES = ("stages.types",)  # artifact classes the cache may rebuild
+FORMAT = 2
+_ALLOWED_MODULES = ("stages.model",)  # artifact classes the cache may rebuild
 
 
 def default_cache_dir() -> Path:
@@ -45,6 +46,14 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
+def fingerprint(path: str | Path) -> dict:
+    """What a data file or folder contributes to a cache key: a file by its content, a folder by its
+    listing (the one place cloudgrid hashes input data)."""
+    if os.path.isdir(path):
+        return {"listing": folder_listing(path)}
+    return {"sha256": file_sha256(path)}
+
+
 def folder_listing(path: str | Path) -> str:
     """SHA-256 of a folder's file names and sizes (recursively): what is there, cheaply. Stages that read
     the files' content key it themselves (``load.rgbd`` hashes every frame it reads)."""
@@ -62,15 +71,15 @@ def key_material(spec: StageSpec, params: StageParams, input_keys: dict[str, str
     for name in type(params).model_fields:
         role = path_role(type(params), name)
         value = getattr(params, name)
-        if role == "input" and value is not None:
-            dumped[name] = {"sha256": file_sha256(value)}
-        elif role == "input_location" and value is not None:
-            dumped[name] = ({"sha256": file_sha256(value)} if os.path.isfile(value)
-                            else {"listing": folder_listing(value)})
+        if role in ("input", "input_location") and value is not None:
+            dumped[name] = fingerprint(value)
         elif role == "output":
             dumped.pop(name)  # where a result is written does not change it
-    return {"format": FORMAT, "stage": spec.name, "version": spec.version, "params": dumped,
-            "inputs": dict(sorted(input_keys.items()))}
+    material = {"format": FORMAT, "stage": spec.name, "version": spec.version, "params": dumped,
+                "inputs": dict(sorted(input_keys.items()))}
+    if spec.reads is not None:  # the files the stage reads beyond its path params, in the order it reads them
+        material["reads"] = [[os.path.basename(p), fingerprint(p)] for p in spec.reads(params)]
+    return material
 
 
 def stage_key(material: dict) -> str:

@@ -4,20 +4,19 @@ from __future__ import annotations
 
 import argparse
 import sys
-import types
-import typing
 import warnings
 from importlib import resources
 from pathlib import Path
 
 import yaml
 
+from stages.io.files import atomic_write_text
+
 from . import __version__
 from .config import load_config
-from .errors import CloudgridError, ConfigError
-from .fsutil import atomic_write_text
+from .errors import CloudgridError, ConfigError, InputFileError
 from .progress import set_progress
-from .registry import all_stages, did_you_mean, path_role
+from .registry import all_stages, did_you_mean
 from .runner import metrics_table, run_pipeline
 
 DEMO_CONFIG = "demo.yaml"
@@ -55,6 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_stages = sub.add_parser("stages", help="list the stages and their params")
     p_stages.add_argument("name", nargs="?", help="show one stage only")
+    p_stages.add_argument("--markdown", action="store_true", help="the whole reference as Markdown "
+                          "(docs/stages.md is this output)")
 
     p_online = sub.add_parser("online", help="replay a config's keyframes as a stream into an incremental map")
     p_online.add_argument("config", nargs="?", help="pipeline YAML with a grid.counters stage (omit: the demo)")
@@ -86,38 +87,72 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _type_name(annotation: object) -> str:
-    if typing.get_origin(annotation) is typing.Literal:
-        return "|".join(str(a) for a in typing.get_args(annotation))
-    if typing.get_origin(annotation) is typing.Annotated:
-        return _type_name(typing.get_args(annotation)[0])
-    if typing.get_origin(annotation) is tuple:
-        return "[" + ", ".join(_type_name(a) for a in typing.get_args(annotation)) + "]"
-    args = [a for a in typing.get_args(annotation) if a is not type(None)]
-    if args and typing.get_origin(annotation) in (typing.Union, types.UnionType):
-        return _type_name(args[0]) + "?"
-    return getattr(annotation, "__name__", str(annotation))
+def print_stages(name: str | None = None, *, markdown: bool = False) -> int:
+    from .stage_docs import markdown_reference, text_reference
 
-
-def print_stages(name: str | None = None) -> int:
     registry = all_stages()
     if name is not None and name not in registry:
         print(f"cloudgrid: error: unknown stage {name!r}{did_you_mean(name, registry)}", file=sys.stderr)
         return 2
-    for stage_name, spec in registry.items():
-        if name is not None and stage_name != name:
-            continue
-        ins = ", ".join([*spec.inputs, *(f"[{k}]" for k in spec.optional_inputs)]) or "-"
-        print(f"{stage_name}  (v{spec.version})  {spec.description}")
-        print(f"    inputs: {ins}   outputs: {', '.join(spec.outputs) or '-'}")
-        for pname, info in spec.params.model_fields.items():
-            unit = (info.json_schema_extra or {}).get("unit", "") if isinstance(info.json_schema_extra, dict) else ""
-            default = "required" if info.is_required() else repr(info.default)
-            role = path_role(spec.params, pname)
-            type_name = f"{role} path" if role else _type_name(info.annotation)
-            print(f"    {pname:<20} {type_name:<18} {default:<11} {unit:<11} {info.description or ''}")
-        print()
+    print(markdown_reference() if markdown else text_reference(name), end="")
     return 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config, overrides=args.overrides, output_dir=args.output_dir, cache_dir=args.cache_dir)
+    print(f"{args.config}: ok ({len(cfg.stages)} stages: "
+          f"{' → '.join(s.name for s in cfg.stages)}; output_dir {cfg.output_dir})")
+    return 0
+
+
+def _online(args: argparse.Namespace) -> int:
+    from .online import run_online
+
+    if args.snapshot_every < 0 or args.rebuild_every < 0 or args.pose_tolerance < 0:
+        raise ConfigError("--snapshot-every, --rebuild-every and --pose-tolerance must be >= 0")
+    cfg = load_config(args.config or demo_config(), overrides=args.overrides, output_dir=args.output_dir,
+                      cache_dir=args.cache_dir)
+    try:
+        run_online(cfg, snapshot_every=args.snapshot_every, rebuild_every=args.rebuild_every,
+                   pose_tolerance=args.pose_tolerance)
+    except ValueError as exc:
+        raise ConfigError(f"{args.config or 'demo'}: {exc}") from None
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from stages.eval import REPORTED_METRICS, compare_map_files
+
+    if args.resolution is not None and not args.resolution > 0:
+        raise ConfigError(f"--resolution must be > 0 (got {args.resolution})")
+    comparison, metrics_path, overlay_path = compare_map_files(
+        args.map, args.reference, output_dir=args.output_dir, align=args.align,
+        resolution=args.resolution, image_motion=args.motion, estimate_scale=not args.rigid)
+    m = comparison.metrics
+    print(f"cloudgrid: {args.map} vs {args.reference} (align {args.align}, "
+          f"{comparison.geometry.resolution:g} per cell)")
+    print("  " + " ".join(f"{k}={m[k]:.4g}" for k in REPORTED_METRICS))
+    print(f"  wrote: {metrics_path}, {overlay_path}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    set_progress(getattr(args, "progress", None))
+    config = args.config if args.command == "run" and args.config else demo_config()
+    cfg = load_config(config, overrides=args.overrides, output_dir=args.output_dir, cache_dir=args.cache_dir)
+    result = run_pipeline(cfg, force=args.force, use_cache=not getattr(args, "no_cache", False))
+    table = metrics_table(result)
+    if table:  # the scores of every comparison, side by side
+        path = atomic_write_text(cfg.output_dir / "metrics.md", table)
+        print("\n" + table.rstrip() + f"\n  (also in {path})")
+    files = [Path(p) for p in result.files]
+    if files:
+        print(f"  wrote {len(files)} files in {cfg.output_dir}: " + ", ".join(p.name for p in files))
+    return 0
+
+
+COMMANDS = {"stages": lambda args: print_stages(args.name, markdown=args.markdown), "validate": _validate,
+            "online": _online, "compare": _compare, "run": _run, "demo": _run}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -127,65 +162,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     warnings.simplefilter("default")
+    if args.command not in COMMANDS:
+        parser.error(f"unknown command {args.command!r}")
     try:
-        if args.command == "stages":
-            return print_stages(args.name)
-        if args.command == "validate":
-            cfg = load_config(args.config, overrides=args.overrides, output_dir=args.output_dir,
-                              cache_dir=args.cache_dir)
-            print(f"{args.config}: ok ({len(cfg.stages)} stages: "
-                  f"{' → '.join(s.name for s in cfg.stages)}; output_dir {cfg.output_dir})")
-            return 0
-        if args.command == "online":
-            from .online import run_online
-
-            if args.snapshot_every < 0 or args.rebuild_every < 0 or args.pose_tolerance < 0:
-                raise ConfigError("--snapshot-every, --rebuild-every and --pose-tolerance must be >= 0")
-            cfg = load_config(args.config or demo_config(), overrides=args.overrides, output_dir=args.output_dir,
-                              cache_dir=args.cache_dir)
-            try:
-                run_online(cfg, snapshot_every=args.snapshot_every, rebuild_every=args.rebuild_every,
-                           pose_tolerance=args.pose_tolerance)
-            except ValueError as exc:
-                raise ConfigError(f"{args.config or 'demo'}: {exc}") from None
-            return 0
-        if args.command == "compare":
-            from stages.eval import REPORTED_METRICS, compare_map_files
-
-            if args.resolution is not None and not args.resolution > 0:
-                raise ConfigError(f"--resolution must be > 0 (got {args.resolution})")
-            comparison, metrics_path, overlay_path = compare_map_files(
-                args.map, args.reference, output_dir=args.output_dir, align=args.align,
-                resolution=args.resolution, image_motion=args.motion, estimate_scale=not args.rigid)
-            m = comparison.metrics
-            print(f"cloudgrid: {args.map} vs {args.reference} (align {args.align}, "
-                  f"{comparison.geometry.resolution:g} per cell)")
-            print("  " + " ".join(f"{k}={m[k]:.4g}" for k in REPORTED_METRICS))
-            print(f"  wrote: {metrics_path}, {overlay_path}")
-            return 0
-        if args.command in ("run", "demo"):
-            set_progress(getattr(args, "progress", None))
-            config = args.config if args.command == "run" and args.config else demo_config()
-            cfg = load_config(config, overrides=args.overrides, output_dir=args.output_dir,
-                              cache_dir=args.cache_dir)
-            result = run_pipeline(cfg, force=args.force, use_cache=not getattr(args, "no_cache", False))
-            table = metrics_table(result)
-            if table:  # the scores of every comparison, side by side
-                path = atomic_write_text(cfg.output_dir / "metrics.md", table)
-                print("\n" + table.rstrip() + f"\n  (also in {path})")
-            files = [Path(p) for p in result.files]
-            if files:
-                print(f"  wrote {len(files)} files in {cfg.output_dir}: " + ", ".join(p.name for p in files))
-            return 0
-    except CloudgridError as exc:
+        return COMMANDS[args.command](args)
+    except (CloudgridError, InputFileError) as exc:
         for line in str(exc).splitlines():
             print(f"cloudgrid: error: {line}", file=sys.stderr)
         return 2 if args.command == "validate" else 1
     except KeyboardInterrupt:
         print("cloudgrid: interrupted", file=sys.stderr)
         return 130
-    parser.error(f"unknown command {args.command!r}")
-    return 2
 
 
 if __name__ == "__main__":

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import copy
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
+from .config_yaml import ConfigLoader, _Lines, read_config_file, yaml_load  # noqa: F401 (re-exported)
 from .errors import ConfigError
 from .registry import STANDS_IN, StageParams, StageSpec, all_stages, did_you_mean, path_role
 
@@ -38,23 +38,6 @@ TOP_LEVEL_KEYS = ("stages", "output_dir", "cache_dir", "description")
 PATH_KEYS = ("output_dir", "cache_dir")
 
 
-class ConfigLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, reading floats as YAML 1.2 does: ``1e-3`` is a float, not a string."""
-
-
-ConfigLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-                |\.[0-9_]+(?:[eE][-+][0-9]+)?
-                |[-+]?\.(?:inf|Inf|INF)
-                |\.(?:nan|NaN|NAN))$""", re.X),
-    list("-+0123456789."))
-
-
-def yaml_load(text: str):
-    """Parse YAML with :class:`ConfigLoader` (safe: plain data only, no Python objects)."""
-    return yaml.load(text, Loader=ConfigLoader)  # noqa: S506 - a SafeLoader subclass
 STAGE_KEYS = ("stage", "name", "params", "inputs", "enabled")
 
 
@@ -82,60 +65,6 @@ class PipelineConfig:
     stages: tuple[StageConfig, ...]
     description: str = ""
     raw: dict = field(default_factory=dict, repr=False, compare=False)
-
-
-class _Lines:
-    """Line numbers of the keys of a YAML document, by path (("stages", 2, "params", "resolution"))."""
-
-    def __init__(self, text: str | None) -> None:
-        self.lines: dict[tuple, int] = {}
-        if text is None:
-            return
-        try:
-            node = yaml.compose(text, Loader=ConfigLoader)
-        except yaml.YAMLError:
-            return
-        self._walk(node, ())
-
-    def _walk(self, node: Any, path: tuple) -> None:
-        if node is None:
-            return
-        self.lines.setdefault(path, node.start_mark.line + 1)
-        if isinstance(node, yaml.MappingNode):
-            for key, value in node.value:
-                self.lines[(*path, key.value)] = key.start_mark.line + 1
-                self._walk(value, (*path, key.value))
-        elif isinstance(node, yaml.SequenceNode):
-            for i, item in enumerate(node.value):
-                self._walk(item, (*path, i))
-
-    def get(self, *path: Any) -> int | None:
-        while path:
-            if path in self.lines:
-                return self.lines[path]
-            path = path[:-1]
-        return self.lines.get(())
-
-
-def read_config_file(path: str | Path) -> tuple[dict, str]:
-    """Parse a config file with the safe loader; YAML errors name the file and line."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc.strerror}") from None
-    try:
-        data = yaml_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"{path}:{mark.line + 1}" if mark is not None else f"{path}"
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{where}: invalid YAML: {problem}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}:1: a config must be a mapping with a 'stages' list")
-    return data, text
 
 
 def _parse_override(item: str) -> tuple[str, Any]:
@@ -201,6 +130,9 @@ def _format_pydantic_error(err: dict, model: type[StageParams]) -> tuple[str | N
     kind = err.get("type", "")
     value = err.get("input")
     if kind == "extra_forbidden":
+        renamed = model.renamed_params.get(fieldname or "")
+        if renamed is not None and renamed in model.model_fields:
+            return fieldname, f"unknown param {fieldname!r}: it was renamed to {renamed!r}"
         return fieldname, f"unknown param {fieldname!r}{did_you_mean(fieldname, model.model_fields)}"
     if kind == "missing":
         return fieldname, "required param is missing"
@@ -222,165 +154,220 @@ def _resolve(path: str, base: Path) -> str:
     return os.path.normpath(p if p.is_absolute() else (base / p))
 
 
-def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path | None = None,
-                    text: str | None = None, check_files: bool = True,
-                    output_dir: str | Path | None = None, cache_dir: str | Path | None = None
-                    ) -> PipelineConfig:
-    """Validate a raw config mapping; raise ConfigError listing every problem, one per line."""
-    base = Path(base_dir) if base_dir is not None else Path.cwd()
-    lines = _Lines(text)
-    problems: list[str] = []
+@dataclass
+class _Validation:
+    """What validating one config collects: the problems, and what earlier stages produce."""
 
-    def where(*path: Any) -> str:
-        line = lines.get(*path)
-        return f"{source}:{line}" if line is not None and source != "<dict>" else source
+    source: str
+    lines: _Lines
+    registry: dict[str, StageSpec]
+    problems: list[str] = field(default_factory=list)
+    produced: dict[str, str] = field(default_factory=dict)  # kind → latest stage name producing it
+    producers: dict[str, tuple[str, ...]] = field(default_factory=dict)  # stage name → kinds it produces
 
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: a config must be a mapping with a 'stages' list")
+    def where(self, *path: Any) -> str:
+        line = self.lines.get(*path)
+        return f"{self.source}:{line}" if line is not None and self.source != "<dict>" else self.source
+
+    def problem(self, path: tuple, message: str) -> None:
+        self.problems.append(f"{self.where(*path)}: {message}")
+
+
+def _check_top_level(v: _Validation, data: dict) -> list:
     for key in data:
         if key not in TOP_LEVEL_KEYS:
-            problems.append(f"{where(key)}: unknown top-level key {key!r}{did_you_mean(key, TOP_LEVEL_KEYS)}")
+            v.problem((key,), f"unknown top-level key {key!r}{did_you_mean(key, TOP_LEVEL_KEYS)}")
     raw_stages = data.get("stages")
     if not isinstance(raw_stages, list) or not raw_stages:
-        problems.append(f"{where('stages')}: 'stages' must be a non-empty list of {{stage: ..., params: ...}}")
-        raise ConfigError("\n".join(problems))
+        v.problem(("stages",), "'stages' must be a non-empty list of {stage: ..., params: ...}")
+        raise ConfigError("\n".join(v.problems))
+    return raw_stages
 
+
+def _resolve_dirs(v: _Validation, data: dict, base: Path, output_dir: str | Path | None,
+                  cache_dir: str | Path | None) -> tuple[Path, Path | None]:
+    """The run's output and cache folders: given on the command line (relative to the cwd) or in the config
+    (relative to it)."""
     out_value = output_dir if output_dir is not None else data.get("output_dir", "out")
     if not isinstance(out_value, str | os.PathLike):
-        problems.append(f"{where('output_dir')}: 'output_dir' must be a path (got {out_value!r})")
+        v.problem(("output_dir",), f"'output_dir' must be a path (got {out_value!r})")
         out_value = "out"
     out_dir = Path(_resolve(str(out_value), Path.cwd() if output_dir is not None else base))
     cache_value = cache_dir if cache_dir is not None else data.get("cache_dir")
     cache_path = None
     if cache_value is not None:
         if not isinstance(cache_value, str | os.PathLike):
-            problems.append(f"{where('cache_dir')}: 'cache_dir' must be a path (got {cache_value!r})")
+            v.problem(("cache_dir",), f"'cache_dir' must be a path (got {cache_value!r})")
         else:
             cache_path = Path(_resolve(str(cache_value), Path.cwd() if cache_dir is not None else base))
+    return out_dir, cache_path
 
-    registry = all_stages()
-    produced: dict[str, str] = {}  # kind → latest stage name producing it
-    producers: dict[str, tuple[str, ...]] = {}  # stage name → kinds it produces
+
+def _stage_identity(v: _Validation, i: int, entry: Any) -> tuple[StageSpec, str, bool, str] | None:
+    """(spec, name, enabled, message prefix) of stage entry ``i``, or None when it cannot be checked further."""
+    label = f"stage {i + 1}"
+    if not isinstance(entry, dict):
+        v.problem(("stages", i), f"{label}: must be a mapping {{stage: ..., params: ...}}")
+        return None
+    for key in entry:
+        if key not in STAGE_KEYS:
+            v.problem(("stages", i, key), f"{label}: unknown key {key!r}{did_you_mean(key, STAGE_KEYS)}")
+    stage_type = entry.get("stage")
+    if not isinstance(stage_type, str):
+        v.problem(("stages", i), f"{label}: missing 'stage' (a registered stage name)")
+        return None
+    if stage_type not in v.registry:
+        v.problem(("stages", i, "stage"), f"{label}: unknown stage {stage_type!r}"
+                                          f"{did_you_mean(stage_type, v.registry)}")
+        return None
+    name = entry.get("name", stage_type)
+    if not isinstance(name, str) or not name:
+        v.problem(("stages", i, "name"), f"{label} '{stage_type}': 'name' must be a string")
+        name = stage_type
+    enabled = entry.get("enabled", True)
+    if not isinstance(enabled, bool):
+        v.problem(("stages", i, "enabled"), f"{label} '{stage_type}': 'enabled' must be true or false "
+                                            f"(got {enabled!r})")
+        enabled = True
+    if name in v.producers:
+        v.problem(("stages", i), f"{label} '{stage_type}': duplicate stage name {name!r}; "
+                                 "give each one a distinct 'name'")
+    prefix = f"{label} '{name}'" if name == stage_type else f"{label} '{name}' ({stage_type})"
+    return v.registry[stage_type], name, enabled, prefix
+
+
+def _resolved_params(model: type[StageParams], params: dict, base: Path, out_dir: Path) -> dict:
+    """``params`` with input paths resolved against the config's folder and output paths against ``out_dir``."""
+    params = dict(params)
+    for key, info in model.model_fields.items():
+        role = path_role(model, key)
+        if role == "output" and key not in params and isinstance(info.default, str):
+            params[key] = info.default  # a default output path is relative to output_dir too
+        value = params.get(key)
+        if isinstance(value, str) and role in ("input", "input_location"):
+            params[key] = _resolve(value, base)
+        elif isinstance(value, str) and role == "output":
+            params[key] = _resolve(value, out_dir)
+    return params
+
+
+def _validate_params(v: _Validation, i: int, entry: dict, spec: StageSpec, prefix: str, base: Path,
+                     out_dir: Path, check_files: bool) -> StageParams | None:
+    params = entry.get("params") or {}
+    if not isinstance(params, dict):
+        v.problem(("stages", i, "params"), f"{prefix}: 'params' must be a mapping")
+        params = {}
+    model = spec.params
+    try:
+        validated = model(**_resolved_params(model, params, base, out_dir))
+    except ValidationError as exc:
+        for err in exc.errors():
+            fieldname, msg = _format_pydantic_error(err, model)
+            at = ("stages", i, "params", fieldname) if fieldname else ("stages", i, "params")
+            pname = f": param '{fieldname}'" if fieldname and err.get("type") != "extra_forbidden" else ""
+            v.problem(at, f"{prefix}{pname}: {msg}")
+        return None
+    except TypeError as exc:  # e.g. a non-string key
+        v.problem(("stages", i, "params"), f"{prefix}: {exc}")
+        return None
+    if check_files:
+        _check_input_files(v, i, validated, prefix)
+    return validated
+
+
+def _check_input_files(v: _Validation, i: int, params: StageParams, prefix: str) -> None:
+    model = type(params)
+    for fname in model.model_fields:
+        value = getattr(params, fname)
+        role = path_role(model, fname)
+        if role == "input" and value is not None and not Path(value).is_file():
+            v.problem(("stages", i, "params", fname), f"{prefix}: param '{fname}': input file not found: {value}")
+        elif role == "input_location" and value is not None and not Path(value).exists():
+            v.problem(("stages", i, "params", fname), f"{prefix}: param '{fname}': input file or folder not "
+                                                      f"found: {value}")
+
+
+def _explicit_inputs(v: _Validation, i: int, wiring: dict, spec: StageSpec, prefix: str
+                     ) -> tuple[dict[str, str], dict[str, str]]:
+    """The inputs a stage entry wires by name (``inputs: {cloud: slam}``), checked against the producers."""
+    inputs: dict[str, str] = {}
+    input_kinds: dict[str, str] = {}
+    accepted = (*spec.inputs, *spec.optional_inputs)
+    for kind, source_name in wiring.items():
+        at = ("stages", i, "inputs", kind)
+        if kind not in accepted:
+            v.problem(at, f"{prefix}: takes no input {kind!r}{did_you_mean(kind, accepted)}")
+        elif source_name not in v.producers:
+            v.problem(at, f"{prefix}: input {kind!r} names {source_name!r}, which is not an earlier stage"
+                          f"{did_you_mean(source_name, v.producers)}")
+        elif kind in v.producers[source_name]:
+            inputs[kind] = source_name
+        elif any(k in v.producers[source_name] for k in STANDS_IN.get(kind, ())):
+            inputs[kind] = source_name
+            input_kinds[kind] = next(k for k in STANDS_IN[kind] if k in v.producers[source_name])
+        else:
+            v.problem(at, f"{prefix}: stage {source_name!r} produces "
+                          f"{', '.join(v.producers[source_name]) or 'nothing'}, not {kind!r}")
+    return inputs, input_kinds
+
+
+def _wire_inputs(v: _Validation, i: int, entry: dict, spec: StageSpec, prefix: str
+                 ) -> tuple[dict[str, str], dict[str, str]]:
+    """Each input kind of a stage → the stage producing it: wired by name, else the latest producer."""
+    wiring = entry.get("inputs") or {}
+    if not isinstance(wiring, dict):
+        v.problem(("stages", i, "inputs"), f"{prefix}: 'inputs' must map kind → stage name")
+        wiring = {}
+    inputs, input_kinds = _explicit_inputs(v, i, wiring, spec, prefix)
+    for kind in spec.inputs:
+        if kind in inputs:
+            continue
+        if kind in v.produced:
+            inputs[kind] = v.produced[kind]
+        else:
+            makers = sorted(s for s, sp in v.registry.items() if kind in sp.outputs)
+            v.problem(("stages", i, "stage"), f"{prefix}: needs a {kind!r} input but no earlier stage produces "
+                                              f"one (add one of: {', '.join(makers)})")
+    for kind in spec.optional_inputs:
+        if kind not in inputs and kind in v.produced:
+            inputs[kind] = v.produced[kind]
+    if spec.needs_one_of and not any(k in inputs for k in spec.needs_one_of):
+        v.problem(("stages", i, "stage"), f"{prefix}: needs one of the inputs "
+                                          f"{', '.join(repr(k) for k in spec.needs_one_of)} but no earlier stage "
+                                          "produces one")
+    return inputs, input_kinds
+
+
+def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path | None = None,
+                    text: str | None = None, check_files: bool = True,
+                    output_dir: str | Path | None = None, cache_dir: str | Path | None = None
+                    ) -> PipelineConfig:
+    """Validate a raw config mapping; raise ConfigError listing every problem, one per line."""
+    base = Path(base_dir) if base_dir is not None else Path.cwd()
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: a config must be a mapping with a 'stages' list")
+    v = _Validation(source, _Lines(text), all_stages())
+    raw_stages = _check_top_level(v, data)
+    out_dir, cache_path = _resolve_dirs(v, data, base, output_dir, cache_dir)
     validated: list[StageConfig] = []
     for i, entry in enumerate(raw_stages):
-        label = f"stage {i + 1}"
-        if not isinstance(entry, dict):
-            problems.append(f"{where('stages', i)}: {label}: must be a mapping {{stage: ..., params: ...}}")
+        identity = _stage_identity(v, i, entry)
+        if identity is None:
             continue
-        for key in entry:
-            if key not in STAGE_KEYS:
-                problems.append(f"{where('stages', i, key)}: {label}: unknown key {key!r}"
-                                f"{did_you_mean(key, STAGE_KEYS)}")
-        stage_type = entry.get("stage")
-        if not isinstance(stage_type, str):
-            problems.append(f"{where('stages', i)}: {label}: missing 'stage' (a registered stage name)")
-            continue
-        if stage_type not in registry:
-            problems.append(f"{where('stages', i, 'stage')}: {label}: unknown stage {stage_type!r}"
-                            f"{did_you_mean(stage_type, registry)}")
-            continue
-        spec = registry[stage_type]
-        name = entry.get("name", stage_type)
-        if not isinstance(name, str) or not name:
-            problems.append(f"{where('stages', i, 'name')}: {label} '{stage_type}': 'name' must be a string")
-            name = stage_type
-        enabled = entry.get("enabled", True)
-        if not isinstance(enabled, bool):
-            problems.append(f"{where('stages', i, 'enabled')}: {label} '{stage_type}': 'enabled' must be true or "
-                            f"false (got {enabled!r})")
-            enabled = True
-        if name in producers:
-            problems.append(f"{where('stages', i)}: {label} '{stage_type}': duplicate stage name {name!r}; "
-                            "give each one a distinct 'name'")
-        prefix = f"{label} '{name}'" if name == stage_type else f"{label} '{name}' ({stage_type})"
-
-        params = entry.get("params") or {}
-        if not isinstance(params, dict):
-            problems.append(f"{where('stages', i, 'params')}: {prefix}: 'params' must be a mapping")
-            params = {}
-        params = dict(params)
-        model = spec.params
-        for key, info in model.model_fields.items():
-            role = path_role(model, key)
-            if role == "output" and key not in params and isinstance(info.default, str):
-                params[key] = info.default  # a default output path is relative to output_dir too
-            value = params.get(key)
-            if isinstance(value, str) and role in ("input", "input_location"):
-                params[key] = _resolve(value, base)
-            elif isinstance(value, str) and role == "output":
-                params[key] = _resolve(value, out_dir)
-        try:
-            validated_params = model(**params)
-        except ValidationError as exc:
-            for err in exc.errors():
-                fieldname, msg = _format_pydantic_error(err, model)
-                at = where("stages", i, "params", fieldname) if fieldname else where("stages", i, "params")
-                pname = f": param '{fieldname}'" if fieldname and err.get("type") != "extra_forbidden" else ""
-                problems.append(f"{at}: {prefix}{pname}: {msg}")
-            validated_params = None
-        except TypeError as exc:  # e.g. a non-string key
-            problems.append(f"{where('stages', i, 'params')}: {prefix}: {exc}")
-            validated_params = None
-        if validated_params is not None and check_files:
-            for fname in model.model_fields:
-                value = getattr(validated_params, fname)
-                role = path_role(model, fname)
-                if role == "input" and value is not None and not Path(value).is_file():
-                    problems.append(f"{where('stages', i, 'params', fname)}: {prefix}: param '{fname}': "
-                                    f"input file not found: {value}")
-                elif role == "input_location" and value is not None and not Path(value).exists():
-                    problems.append(f"{where('stages', i, 'params', fname)}: {prefix}: param '{fname}': "
-                                    f"input file or folder not found: {value}")
-
-        before_wiring = len(problems)
-        wiring = entry.get("inputs") or {}
-        if not isinstance(wiring, dict):
-            problems.append(f"{where('stages', i, 'inputs')}: {prefix}: 'inputs' must map kind → stage name")
-            wiring = {}
-        inputs: dict[str, str] = {}
-        input_kinds: dict[str, str] = {}
-        for kind, source_name in wiring.items():
-            if kind not in (*spec.inputs, *spec.optional_inputs):
-                accepted = (*spec.inputs, *spec.optional_inputs)
-                problems.append(f"{where('stages', i, 'inputs', kind)}: {prefix}: takes no input {kind!r}"
-                                f"{did_you_mean(kind, accepted)}")
-            elif source_name not in producers:
-                problems.append(f"{where('stages', i, 'inputs', kind)}: {prefix}: input {kind!r} names "
-                                f"{source_name!r}, which is not an earlier stage{did_you_mean(source_name, producers)}")
-            elif kind in producers[source_name]:
-                inputs[kind] = source_name
-            elif any(k in producers[source_name] for k in STANDS_IN.get(kind, ())):
-                inputs[kind] = source_name
-                input_kinds[kind] = next(k for k in STANDS_IN[kind] if k in producers[source_name])
-            else:
-                problems.append(f"{where('stages', i, 'inputs', kind)}: {prefix}: stage {source_name!r} "
-                                f"produces {', '.join(producers[source_name]) or 'nothing'}, not {kind!r}")
-        for kind in spec.inputs:
-            if kind in inputs:
-                continue
-            if kind in produced:
-                inputs[kind] = produced[kind]
-            else:
-                makers = sorted(s for s, sp in registry.items() if kind in sp.outputs)
-                problems.append(f"{where('stages', i, 'stage')}: {prefix}: needs a {kind!r} input but no earlier "
-                                f"stage produces one (add one of: {', '.join(makers)})")
-        for kind in spec.optional_inputs:
-            if kind not in inputs and kind in produced:
-                inputs[kind] = produced[kind]
-        if spec.needs_one_of and not any(k in inputs for k in spec.needs_one_of):
-            problems.append(f"{where('stages', i, 'stage')}: {prefix}: needs one of the inputs "
-                            f"{', '.join(repr(k) for k in spec.needs_one_of)} but no earlier stage produces one")
+        spec, name, enabled, prefix = identity
+        params = _validate_params(v, i, entry, spec, prefix, base, out_dir, check_files)
+        before_wiring = len(v.problems)
+        inputs, input_kinds = _wire_inputs(v, i, entry, spec, prefix)
         if not enabled:  # its params are checked; its wiring does not matter, it is left out of the run
-            del problems[before_wiring:]
+            del v.problems[before_wiring:]
             continue
-        producers[name] = spec.outputs
+        v.producers[name] = spec.outputs
         for kind in spec.outputs:
-            produced[kind] = name
-        if validated_params is not None:
-            validated.append(StageConfig(i, name, spec, validated_params, inputs, input_kinds))
-
-    if problems:
-        raise ConfigError("\n".join(problems))
+            v.produced[kind] = name
+        if params is not None:
+            validated.append(StageConfig(i, name, spec, params, inputs, input_kinds))
+    if v.problems:
+        raise ConfigError("\n".join(v.problems))
     description = data.get("description", "")
     return PipelineConfig(source, base, out_dir, cache_path, tuple(validated),
                           description if isinstance(description, str) else "", data)

@@ -30,7 +30,7 @@ stages:
   - stage: classify.height
     name: sparse.band
     inputs: {cloud: scene}
-    params: {reference: floor, min_obstacle_height: 0.10, max_obstacle_height: 0.60}
+    params: {height_reference: floor, min_obstacle_height: 0.10, max_obstacle_height: 0.60}
   - stage: grid.counters
     name: sparse.counters
     params: {resolution: 0.05, extent: auto, padding: 0.5, local_counters: true}
@@ -46,9 +46,9 @@ stages:
     inputs: {depth: scene}
     params:
       method: band
-      min_height: 0.10           # the same band, heights above the floor (z = 0 in the scene)
-      max_height: 0.60
-      height_ref: map
+      min_obstacle_height: 0.10           # the same band, heights above the floor (z = 0 in the scene)
+      max_obstacle_height: 0.60
+      height_reference: map
       range_min: 0.4             # m: the Kinect's valid range
       range_max: 6.0
       pixel_stride: 2

@@ -15,14 +15,24 @@ from __future__ import annotations
 
 import difflib
 import importlib
-import typing
-from collections.abc import Callable
+import pkgutil
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Annotated, Any
-
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from importlib import metadata
+from typing import Any
 
 from .errors import ConfigError
+
+# the params kinds live in .params; re-exported here for declarations written against the registry
+from .params import (  # noqa: F401
+    InputLocation,
+    InputPath,
+    OutputPath,
+    StageParams,
+    Vector3,
+    param,
+    path_role,
+)
 
 # Artifact kinds a stage may consume or produce.
 KINDS = ("cloud", "counters", "probability", "ternary", "files", "depth", "scans", "reference")
@@ -30,60 +40,6 @@ KINDS = ("cloud", "counters", "probability", "ternary", "files", "depth", "scans
 #: produces one of these kinds instead: any ternary map can serve as the reference of a comparison, and
 #: a reference (ground truth) can be exported or drawn like any ternary map
 STANDS_IN = {"reference": ("ternary",), "ternary": ("reference",)}
-
-
-class StageParams(BaseModel):
-    """Base of every stage's params: frozen, strict about types, unknown keys are errors."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, validate_default=True)
-
-
-class _PathRole:
-    def __init__(self, role: str) -> None:
-        self.role = role
-
-    def __repr__(self) -> str:
-        return f"PathRole({self.role})"
-
-
-#: A param that names a data file read by the stage: resolved relative to the config file, must exist,
-#: and keyed in the cache by the file's content rather than its name.
-InputPath = Annotated[str, _PathRole("input")]
-#: A param that names a file the stage writes: resolved relative to the run's ``output_dir``.
-OutputPath = Annotated[str, _PathRole("output")]
-def _vector3_from_list(value: Any) -> Any:
-    if isinstance(value, list | tuple):  # YAML has no tuples; the items are still checked strictly
-        if len(value) != 3:
-            raise ValueError(f"must be 3 numbers x, y, z (got {len(value)})")
-        return tuple(value)
-    return value
-
-
-#: A 3-vector param (a direction, a gravity vector), written in YAML as a list ``[x, y, z]``.
-Vector3 = Annotated[tuple[float, float, float], BeforeValidator(_vector3_from_list)]
-#: A param that names a data file *or folder* (a sequence of images): resolved relative to the config
-#: file, must exist; a folder is keyed in the cache by its listing (names and sizes), a file by content.
-InputLocation = Annotated[str, _PathRole("input_location")]
-
-
-def param(default: Any = ..., *, unit: str = "", description: str = "", **constraints: Any) -> Any:
-    """A params field with its unit and a one-line description (shown by ``cloudgrid stages``)."""
-    extra = {"unit": unit} if unit else None
-    return Field(default, description=description, json_schema_extra=extra, **constraints)
-
-
-def path_role(model: type[BaseModel], name: str) -> str | None:
-    """``"input"`` / ``"output"`` if field ``name`` of ``model`` is an InputPath / OutputPath."""
-    info = model.model_fields[name]
-    candidates = list(info.metadata)
-    # an optional path (InputPath | None) keeps its marker inside the union's arguments
-    for arg in typing.get_args(info.annotation):
-        if typing.get_origin(arg) is Annotated:
-            candidates.extend(arg.__metadata__)
-    for meta in candidates:
-        if isinstance(meta, _PathRole):
-            return meta.role
-    return None
 
 
 @dataclass(frozen=True)
@@ -100,6 +56,11 @@ class StageSpec:
     sink: bool = False
     #: at least one of these (optional) inputs must be wired
     needs_one_of: tuple[str, ...] = ()
+    #: the data files a stage reads beyond its path params (the frames of a sequence folder, a map's
+    #: sidecar): ``reads(params) -> paths``. The cache keys the stage by their content.
+    reads: Callable[[Any], Iterable[str]] | None = None
+    #: the module that declared it (for error messages and docs)
+    module: str = ""
 
     @property
     def family(self) -> str:
@@ -107,9 +68,6 @@ class StageSpec:
 
 
 _REGISTRY: dict[str, StageSpec] = {}
-_STAGE_MODULES = ("stages.load", "stages.transform", "stages.filter", "stages.classify", "stages.grid", "stages.post",
-                  "stages.export", "stages.rgbd", "stages.scan", "stages.logodds", "stages.eval",
-                  "stages.scene", "stages.keypoints")
 
 
 def stage(
@@ -123,6 +81,7 @@ def stage(
     optional_inputs: tuple[str, ...] = (),
     sink: bool = False,
     needs_one_of: tuple[str, ...] = (),
+    reads: Callable[[Any], Iterable[str]] | None = None,
 ) -> Callable:
     """Register ``run(inputs, params) -> outputs`` as stage ``name`` (``family.name``)."""
     if "." not in name:
@@ -135,16 +94,38 @@ def stage(
         if name in _REGISTRY and _REGISTRY[name].run is not run:
             raise ValueError(f"stage {name!r} registered twice")
         _REGISTRY[name] = StageSpec(name, version, params, run, tuple(inputs), tuple(outputs),
-                                    description, tuple(optional_inputs), sink, tuple(needs_one_of))
+                                    description, tuple(optional_inputs), sink, tuple(needs_one_of), reads,
+                                    run.__module__)
         return run
 
     return register
 
 
+ENTRY_POINT_GROUP = "cloudgrid.stages"
+_loaded = False
+
+
+def builtin_modules() -> list[str]:
+    """The declaration modules shipped with cloudgrid: every module under ``pipeline.stages``."""
+    package = importlib.import_module("pipeline.stages")
+    return sorted(info.name for info in pkgutil.walk_packages(package.__path__, "pipeline.stages.")
+                  if not info.ispkg)
+
+
 def load_builtin_stages() -> None:
-    """Import the stage modules shipped with cloudgrid so that they register themselves."""
-    for module in _STAGE_MODULES:
+    """Import the built-in declaration modules, then every ``cloudgrid.stages`` entry point, so that
+    their stages register themselves (once per process)."""
+    global _loaded
+    if _loaded:
+        return
+    for module in builtin_modules():
         importlib.import_module(module)
+    for entry in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            entry.load()
+        except Exception as exc:  # a broken plug-in must say which one it is
+            raise ConfigError(f"stage plug-in {entry.name!r} ({entry.value}) failed to load: {exc}") from exc
+    _loaded = True
 
 
 FAMILY_ORDER = ("load", "transform", "filter", "classify", "grid", "post", "eval", "export")

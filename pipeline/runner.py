@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from .cache import Cache, default_cache_dir, key_material, stage_key
-from .config import PipelineConfig, load_config
-from .errors import CloudgridError, StageError
+from .config import PipelineConfig, StageConfig, load_config
+from .errors import StageError, as_stage_error
 
 
 @dataclass
@@ -62,6 +62,43 @@ def _format_report(report: dict) -> str:
     return " ".join(parts)
 
 
+def run_stage(sc: StageConfig, outputs: dict[str, dict[str, Any]], keys: dict[str, str], cache: Cache | None,
+              *, force: bool = False) -> tuple[dict[str, Any], str, str]:
+    """Compute one configured stage, or take it from the cache: ``(outputs, status, key)``.
+
+    ``outputs`` and ``keys`` hold what the earlier stages made; the stage's cache key is made of its name,
+    version, params (input files by content) and its inputs' keys. Library errors come back as one-line
+    errors naming the configured stage (:class:`StageError`).
+    """
+    spec = sc.spec
+    input_keys = {kind: keys[src] for kind, src in sc.inputs.items()}
+    material = key_material(spec, sc.params, input_keys)
+    key = stage_key(material)
+    if cache is not None and not force and not spec.sink:
+        result = cache.load(sc.name, key)
+        if result is not None:
+            return result, "cached", key
+    inputs = {kind: outputs[src][sc.input_kinds.get(kind, kind)] for kind, src in sc.inputs.items()}
+    try:
+        result = spec.run(inputs, sc.params)
+    except Exception as exc:
+        error = as_stage_error(sc.name, exc)
+        if error is None or error is exc:
+            raise
+        raise error from exc
+    missing = [k for k in spec.outputs if k not in result]
+    if missing:
+        raise StageError(sc.name, f"produced no {', '.join(missing)} (a bug in the stage)")
+    if spec.sink:
+        return result, "written", key
+    if cache is not None:
+        try:
+            cache.store(sc.name, key, result, material)
+        except OSError as exc:  # a full or read-only cache must not lose the run
+            warnings.warn(f"could not write the cache entry of {sc.name} ({exc}); continuing", stacklevel=2)
+    return result, "computed", key
+
+
 def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool = True,
                  echo: Callable[[str], None] | None = print) -> RunResult:
     """Run ``config``. ``force`` recomputes every stage (and refreshes the cache)."""
@@ -74,42 +111,15 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
     if echo:
         echo(f"cloudgrid: {config.source} → {config.output_dir}")
     for position, sc in enumerate(config.stages, 1):
-        spec = sc.spec
-        input_keys = {kind: keys[src] for kind, src in sc.inputs.items()}
-        material = key_material(spec, sc.params, input_keys)
-        key = stage_key(material)
         start = time.perf_counter()
-        result = None
-        status = "computed"
-        if cache is not None and not force and not spec.sink:
-            result = cache.load(sc.name, key)
-            if result is not None:
-                status = "cached"
-        if result is None:
-            inputs = {kind: outputs[src][sc.input_kinds.get(kind, kind)] for kind, src in sc.inputs.items()}
-            try:
-                result = spec.run(inputs, sc.params)
-            except CloudgridError:
-                raise
-            except (ValueError, RuntimeError) as exc:
-                raise StageError(sc.name, str(exc)) from exc
-            missing = [k for k in spec.outputs if k not in result]
-            if missing:
-                raise StageError(sc.name, f"produced no {', '.join(missing)} (a bug in the stage)")
-            if spec.sink:
-                status = "written"
-            elif cache is not None:
-                try:
-                    cache.store(sc.name, key, result, material)
-                except OSError as exc:  # a full or read-only cache must not lose the run
-                    warnings.warn(f"could not write the cache entry of {sc.name} ({exc}); continuing", stacklevel=2)
+        result, status, key = run_stage(sc, outputs, keys, cache, force=force)
         seconds = time.perf_counter() - start
         report = dict(result.get("report") or {})
-        if spec.sink and "files" in result:
+        if sc.spec.sink and "files" in result:
             report = {**report, **{role: _relative(p) for role, p in result["files"].paths.items()}}
         outputs[sc.name] = result
         keys[sc.name] = key
-        records.append(StageRecord(sc.name, spec.name, status, seconds, key, report))
+        records.append(StageRecord(sc.name, sc.spec.name, status, seconds, key, report))
         if echo:
             counter = f"[{position:>{len(str(n))}}/{n}]"
             echo(f"  {counter} {sc.name:<{width}}  {status:<8} {seconds:7.2f} s  {_format_report(report)}".rstrip())

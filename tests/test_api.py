@@ -9,11 +9,11 @@ import numpy as np
 import pipeline
 from pipeline.cli import main
 from stages.grid import auto_geometry, count_observations
-from stages.load import load_orbslam_dump
+from stages.io.orbslam import load_orbslam_dump
+from stages.model import FREE, OCCUPIED
 from stages.post import free_probability, ternary_from_p_free
-from stages.synthetic import make_room_dump, write_orbslam_dump
-from stages.transform import to_ground_frame, up_axis_basis
-from stages.types import FREE, OCCUPIED
+from stages.synthetic.room import make_room_dump, write_orbslam_dump
+from stages.transform.frames import to_ground_frame, up_axis_basis
 
 
 def test_pipeline_run_matches_plain_functions(tmp_path):

@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stages.classify import height_classes, point_heights, slope_angles, slope_classes
-from stages.filter import crop, remove_outliers, voxel_downsample
+from stages.classify.height import height_band_classes, point_heights
+from stages.classify.slope import slope_angles, slope_classes
+from stages.filter.points import crop, remove_outliers, voxel_downsample
 from stages.grid import count_observations, fixed_geometry
+from stages.model import FREE, GROUND, IGNORED, OBSTACLE, OCCUPIED, UNKNOWN, PointMap
 from stages.post import canny_boundary, evidence_boundary, smooth_counters
-from stages.transform import AlignFloorParams, align_floor, find_floor, rotation_between
-from stages.types import FREE, GROUND, IGNORED, OBSTACLE, OCCUPIED, UNKNOWN, PointMap
+from stages.transform.floor import align_floor, find_floor
+from stages.transform.frames import rotation_between
 
 
 def _cloud(points: np.ndarray, frame_positions=None, obs=None) -> PointMap:
@@ -63,7 +65,7 @@ def test_floor_box_and_ceiling_classes():
     box = np.vstack(sides)
     points = np.vstack([floor, box, ceiling])
     heights = point_heights(_cloud(points), "floor")
-    cls = height_classes(heights, min_obstacle_height=0.03, max_obstacle_height=2.0)
+    cls = height_band_classes(heights, min_obstacle_height=0.03, max_obstacle_height=2.0)
     n_floor, n_box = len(floor), len(box)
     assert np.mean(cls[:n_floor] == GROUND) > 0.99
     assert np.all(cls[n_floor:n_floor + n_box] == OBSTACLE)
@@ -139,7 +141,7 @@ def _tilted_room(tilt_deg, floor_z, rng):
 def test_align_floor_recovers_a_10_degree_tilt():
     rng = np.random.default_rng(4)
     cloud, rot = _tilted_room(10.0, floor_z=-1.3, rng=rng)
-    aligned, report = align_floor(cloud, AlignFloorParams(method="ransac", up="+z", distance_threshold=0.01))
+    aligned, report = align_floor(cloud, method="ransac", up="+z", distance_threshold=0.01)
     assert abs(report["tilt_corrected_deg"] - 10.0) < 1.0
     n_floor = 4000
     assert abs(np.median(aligned.points[:n_floor, 2])) < 0.02  # floor at height 0 within 2 cm
@@ -157,13 +159,13 @@ def test_align_floor_with_gravity_and_fallback():
     rng = np.random.default_rng(5)
     cloud, rot = _tilted_room(10.0, floor_z=0.4, rng=rng)
     gravity = -(rot @ [0, 0, 1.0])
-    aligned, report = align_floor(cloud, AlignFloorParams(method="gravity", gravity=tuple(gravity)))
+    aligned, report = align_floor(cloud, method="gravity", gravity=np.asarray(gravity))
     assert abs(np.median(aligned.points[:4000, 2])) < 0.02
     assert abs(slope_normal(aligned.points[:4000])) > np.cos(np.radians(0.5))
     walls_only = cloud.select_points(np.arange(4000, 5500))
     with pytest.raises(Exception, match="no plausible floor"):
-        align_floor(walls_only, AlignFloorParams(method="ransac", up="+z"))
-    fallback, report = align_floor(walls_only, AlignFloorParams(method="ransac", up="+z", on_failure="axis"))
+        align_floor(walls_only, method="ransac", up="+z")
+    fallback, report = align_floor(walls_only, method="ransac", up="+z", on_failure="axis")
     assert report["fallback"] == "axis" and np.allclose(fallback.points, walls_only.points)
 
 

@@ -16,23 +16,15 @@ from pipeline.cli import main
 from pipeline.config import load_config
 from pipeline.errors import ConfigError, InputFileError, StageError
 from pipeline.runner import run, run_pipeline
-from stages.eval import (
-    OVERLAY_COLOURS,
-    align_by_image,
-    compare_maps,
-    inflate_obstacles,
-    known_bounds,
-    lattice_covering,
-    map_metrics,
-    navigability,
-    read_map_server,
-    resample_cells,
-    similarity_from_trajectories,
-    waypoint_indices,
-)
-from stages.export import write_map_server
-from stages.transform import align_to_trajectory, read_ground_truth, umeyama
-from stages.types import FREE, OCCUPIED, UNKNOWN, GridGeometry, PointMap, TernaryGrid
+from stages.eval.align import align_by_image, similarity_from_trajectories
+from stages.eval.files import OVERLAY_COLOURS
+from stages.eval.metrics import compare_maps, map_metrics
+from stages.eval.navigability import inflate_obstacles, navigability, waypoint_indices
+from stages.eval.resample import known_bounds, lattice_covering, resample_cells
+from stages.io.map_reader import read_map_server
+from stages.io.map_writer import write_map_server
+from stages.model import FREE, OCCUPIED, UNKNOWN, GridGeometry, PointMap, TernaryGrid
+from stages.transform.similarity import align_to_trajectory, read_ground_truth, umeyama
 
 RES = 0.05
 
@@ -381,7 +373,7 @@ def test_align_trajectory_stage_reads_tum_and_timestamped_kitti(tmp_path: Path) 
     for path in (tum, kitti13):
         times, positions = read_ground_truth(str(path))
         assert np.allclose(positions, gt) and np.allclose(times, cloud.frame_time)
-    from stages.transform import AlignTrajectoryParams, run_align_trajectory
+    from pipeline.stages.transform import AlignTrajectoryParams, run_align_trajectory
 
     out = run_align_trajectory({"cloud": cloud}, AlignTrajectoryParams(trajectory=str(kitti13)))
     assert out["report"]["scale"] == pytest.approx(10.0) and out["cloud"].units == "m"

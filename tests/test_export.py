@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import stages.export as export
-from stages.export import check_trinary_thresholds, preview_image, write_map_server
+from stages.io import map_writer
+from stages.io.map_writer import check_trinary_thresholds, write_map_server
+from stages.io.png import preview_image
+from stages.model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
 from stages.post import ternary_from_p_free
-from stages.types import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
 
 
 def _ternary(width=7, height=4, seed=0, origin=(-3.25, 12.5), resolution=0.05):
@@ -90,7 +91,7 @@ def test_failed_export_leaves_no_files(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(export, "map_server_yaml", broken)
+    monkeypatch.setattr(map_writer, "map_server_yaml", broken)
     with pytest.raises(RuntimeError):
         write_map_server(_ternary(), tmp_path / "m.yaml")
     assert list(tmp_path.iterdir()) == []

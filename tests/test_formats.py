@@ -10,16 +10,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pipeline.errors import InputFileError
-from stages.formats import (
+from stages.io.orbslam import read_orbslam_map_points
+from stages.io.text import read_fixed_table, read_ragged_table
+from stages.io.trajectory import (
     quaternion_xyzw_to_matrix,
-    read_fixed_table,
     read_kitti_trajectory,
-    read_orbslam_map_points,
-    read_ragged_table,
+    read_trajectory,
     read_tum_trajectory,
     sniff_trajectory_format,
 )
-from stages.load import read_trajectory
 
 S = np.sqrt(0.5)  # sin 45° = cos 45°
 

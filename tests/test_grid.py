@@ -7,16 +7,8 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from stages.grid import (
-    END_VISIT,
-    RAY_HIT,
-    RAY_PASS,
-    auto_geometry,
-    cast_counters,
-    count_observations,
-    fixed_geometry,
-)
-from stages.types import GROUND, IGNORED, OBSTACLE, PointMap
+from stages.grid import END_VISIT, RAY_HIT, RAY_PASS, auto_geometry, cast_counters, count_observations, fixed_geometry
+from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
 
 
 def reference_line(x0: int, y0: int, x1: int, y1: int) -> list[tuple[int, int]]:

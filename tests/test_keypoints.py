@@ -17,7 +17,7 @@ import pytest
 import pipeline
 from pipeline.config import load_config
 from pipeline.errors import CloudgridError, ConfigError
-from stages.keypoints import color_to_depth_pixels, lift_pixels, match_tracks, sample_depth
+from stages.transform.keypoints import color_to_depth_pixels, lift_pixels, match_tracks, sample_depth
 
 DEPTH = (400.0, 400.0, 159.5, 119.5)  # fx fy cx cy of the depth camera, 320 x 240
 COLOR = (360.0, 360.0, 160.0, 120.0)  # the colour camera: wider, another centre
@@ -111,7 +111,8 @@ def test_colour_pixels_are_mapped_through_both_intrinsics(plane_sequence, tmp_pa
 
 def test_the_height_band_and_min_observations(plane_sequence, tmp_path):
     # map z is -world y: the squares' rows from y = -0.7 m (map z = 0.7) to 0.7 m (map z = -0.7)
-    result = pipeline.run(config(plane_sequence, min_height=-0.2, max_height=0.3, height_ref="map",
+    result = pipeline.run(config(plane_sequence, min_obstacle_height=-0.2, max_obstacle_height=0.3,
+                          height_reference="map",
                                  min_observations=4), cache_dir=tmp_path / "cache")
     cloud = result["load.rgbd_keypoints"]["cloud"]
     report = result["load.rgbd_keypoints"]["report"]
@@ -151,8 +152,8 @@ def test_match_tracks_chains_matches_and_rejects_far_ones():
 def test_bad_input_is_reported_in_one_line(plane_sequence, tmp_path):
     with pytest.raises(ConfigError, match="give all of color_fx, color_fy, color_cx, color_cy or none"):
         load_config(config(plane_sequence, color_cx=None, color_cy=None))
-    with pytest.raises(ConfigError, match="'min_height' and 'max_height'"):
-        load_config(config(plane_sequence, min_height=0.1))
+    with pytest.raises(ConfigError, match="'min_obstacle_height' and 'max_obstacle_height'"):
+        load_config(config(plane_sequence, min_obstacle_height=0.1))
     broken = tmp_path / "broken" / "frames"
     broken.mkdir(parents=True)
     for name in ("depth.png", "pose.txt"):

@@ -11,13 +11,10 @@ import pytest
 from pipeline.cli import main
 from pipeline.errors import InputFileError
 from stages import synthetic
-from stages.load import (
-    frustum_visibility,
-    load_orbslam_dump,
-    load_trajectory_and_cloud,
-    match_timestamps,
-    read_point_cloud,
-)
+from stages.io.orbslam import load_orbslam_dump, load_trajectory_and_cloud
+from stages.io.pointcloud import read_point_cloud
+from stages.io.trajectory import match_timestamps
+from stages.transform.visibility import frustum_visibility
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 S = np.sqrt(0.5)

@@ -9,7 +9,7 @@ import pytest
 
 import pipeline
 from pipeline.errors import ConfigError, StageError
-from stages.logodds import (
+from stages.grid import (
     BEAM_FREE,
     BEAM_HIT,
     beam_model_logodds,
@@ -19,9 +19,9 @@ from stages.logodds import (
     new_state,
     probability_from_logodds,
 )
+from stages.model import FREE, GROUND, IGNORED, OBSTACLE, OCCUPIED, UNKNOWN, GridGeometry, LaserScans, PointMap
 from stages.post import ternary_from_p_free
-from stages.scan import yaw_rotations
-from stages.types import FREE, GROUND, IGNORED, OBSTACLE, OCCUPIED, UNKNOWN, GridGeometry, LaserScans, PointMap
+from stages.transform.scan import yaw_rotations
 
 # -- pure-Python references -----------------------------------------------------------------------------
 
@@ -362,7 +362,7 @@ def test_missing_or_wrong_inputs_are_stage_errors(tmp_path):
                                          {"stage": "grid.logodds"}]})
     ignored = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.ones((1, 3)), np.array([IGNORED], np.uint8),
                        np.zeros(1, np.int32), np.zeros(1, np.int32))
-    from stages.logodds import LogOddsParams, run_logodds
+    from pipeline.stages.grid import LogOddsParams, run_logodds
 
-    with pytest.raises(StageError, match="variant 'beam' needs laser scans"):
+    with pytest.raises(ValueError, match="variant 'beam' needs laser scans"):
         run_logodds({"cloud": ignored}, LogOddsParams(variant="beam"))

@@ -7,10 +7,10 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.online import IncrementalMapper, replay
+from pipeline.stages.load.synthetic import SyntheticRoomParams, run_synthetic_room
 from stages.grid import auto_geometry, count_observations, fixed_geometry
-from stages.load import SyntheticRoomParams, run_synthetic_room
-from stages.transform import to_ground_frame
-from stages.types import GROUND, IGNORED
+from stages.model import GROUND, IGNORED
+from stages.transform.frames import to_ground_frame
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,11 @@ import pytest
 from scipy import ndimage
 
 import pipeline
-from stages.rgbd import depth_to_points, list_sequence, load_rgbd, read_depth_image, read_intrinsics
-from stages.scan import read_carmen
-from stages.types import FREE, GROUND, OBSTACLE, OCCUPIED, UNKNOWN
+from stages.io.carmen import read_carmen
+from stages.io.images import read_depth_image, read_intrinsics
+from stages.io.rgbd import list_sequence
+from stages.model import FREE, GROUND, OBSTACLE, OCCUPIED, UNKNOWN
+from stages.transform.depth import depth_to_points, load_rgbd
 
 pytestmark = pytest.mark.realdata
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

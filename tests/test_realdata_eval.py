@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from pipeline.cli import main
-from stages.eval import compare_map_files, read_map_server
-from stages.load import match_timestamps, read_trajectory
-from stages.transform import read_ground_truth
-from stages.types import UNKNOWN
+from stages.eval.files import compare_map_files
+from stages.io.map_reader import read_map_server
+from stages.io.trajectory import match_timestamps, read_trajectory
+from stages.model import UNKNOWN
+from stages.transform.similarity import read_ground_truth
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"

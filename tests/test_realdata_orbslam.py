@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pipeline.cli import main
-from stages.types import FREE, UNKNOWN
+from stages.model import FREE, UNKNOWN
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -69,7 +69,7 @@ def test_small_dumps_run(shared_data, tmp_path, nav2, config, stem):
 
 def test_kitti00_height_and_slope_clear_the_driven_path(shared_data, tmp_path, capsys):
     import pipeline
-    from stages.eval import path_occupancy
+    from stages.eval.navigability import path_occupancy
 
     def occupied_on_path(height: bool, slope: bool) -> int:
         sets = [f"classify.height.enabled={str(height).lower()}", f"classify.slope.enabled={str(slope).lower()}",

@@ -11,21 +11,15 @@ import pytest
 
 import pipeline
 from pipeline.errors import ConfigError, InputFileError
-from stages.rgbd import (
-    RgbdParams,
-    associate_timestamps,
-    clean_depth,
-    depth_to_points,
-    estimate_floor_height,
-    height_band_classes,
-    list_sequence,
-    list_tum,
-    load_rgbd,
-    map_basis,
-    read_depth_image,
-    read_intrinsics,
-)
-from stages.types import FREE, GROUND, IGNORED, OBSTACLE, OCCUPIED
+from pipeline.stages.load.rgbd import RgbdParams
+from stages.classify.height import height_band_classes
+from stages.io.images import read_depth_image, read_intrinsics
+from stages.io.rgbd import list_sequence, list_tum
+from stages.io.trajectory import associate_timestamps
+from stages.model import FREE, GROUND, IGNORED, OBSTACLE, OCCUPIED
+from stages.transform.depth import clean_depth, depth_to_points, load_rgbd
+from stages.transform.floor import estimate_floor_height
+from stages.transform.frames import map_basis
 
 FX, FY, CX, CY = 50.0, 40.0, 3.5, 2.0
 
@@ -100,7 +94,8 @@ def test_floor_height_and_band():
     rng = np.random.default_rng(0)
     z = np.concatenate([rng.normal(-1.5, 0.005, 3000), rng.uniform(-1.4, 0.5, 20000), [-3.0, -2.9]])
     assert abs(estimate_floor_height(z) - (-1.5)) < 0.01  # the two outliers below are too few
-    classes = height_band_classes(np.array([-0.1, 0.099, 0.1, 1.2, 1.21, np.nan]), min_height=0.1, max_height=1.2)
+    classes = height_band_classes(np.array([-0.1, 0.099, 0.1, 1.2, 1.21, np.nan]), min_obstacle_height=0.1,
+                                  max_obstacle_height=1.2)
     assert classes.tolist() == [GROUND, GROUND, OBSTACLE, OBSTACLE, IGNORED, IGNORED]
 
 
@@ -145,7 +140,7 @@ def test_seven_scenes_pipeline_maps_wall_occupied_and_floor_free(tmp_path):
         "stages": [
             {"stage": "load.rgbd", "params": {"layout": "7scenes", "path": str(anchor), "fx": 40.0, "fy": 40.0,
                                               "cx": 31.5, "cy": 23.5, "gravity": [0.0, 1.0, 0.0],
-                                              "min_height": 0.1, "max_height": 1.2}},
+                                              "min_obstacle_height": 0.1, "max_obstacle_height": 1.2}},
             {"stage": "grid.logodds", "params": {"resolution": 0.1, "z_max": 5.0, "alpha": 0.1}},
             {"stage": "post.threshold", "params": {"free_thresh": 0.75, "occupied_thresh": 0.25}},
         ],
@@ -167,12 +162,20 @@ def test_seven_scenes_pipeline_maps_wall_occupied_and_floor_free(tmp_path):
 
 
 def test_frames_fingerprint_follows_the_depth_images(tmp_path):
+    """The cache key follows the content of the frames the stage reads (declared by its ``reads``)."""
+    from pipeline.cache import key_material
+    from pipeline.registry import get_stage
+
+    spec = get_stage("load.rgbd")
     anchor = write_7scenes(tmp_path, [camera_pose(0, 0), camera_pose(0.1, 0)], room_depth())
     params = RgbdParams(layout="7scenes", path=str(anchor))
-    before = params.model_dump()["frames_sha256"]
+    before = key_material(spec, params, {})
+    assert [name for name, _ in before["reads"]][:2] == ["frame-000000.depth.png", "frame-000001.depth.png"]
     cv2.imwrite(str(tmp_path / "frame-000001.depth.png"), room_depth(wall=2.5))
-    assert params.model_dump()["frames_sha256"] != before
-    assert RgbdParams(layout="7scenes", path=str(anchor), stride=2).frames_sha256 != before
+    after = key_material(spec, params, {})
+    assert after["reads"] != before["reads"] and after["params"] == before["params"]
+    strided = key_material(spec, RgbdParams(layout="7scenes", path=str(anchor), stride=2), {})
+    assert len(strided["reads"]) < len(after["reads"])
 
 
 def test_tum_layout_associates_poses(tmp_path):
@@ -264,13 +267,14 @@ def test_intrinsics_files(tmp_path):
 @pytest.mark.parametrize("params,message", [
     ({"fx": 500.0}, "give all of fx, fy, cx, cy or none (missing fy, cx, cy)"),
     ({"layout": "generic"}, "layout 'generic' needs the intrinsics"),
-    ({"min_height": 0.1}, "give both 'min_height' and 'max_height'"),
-    ({"min_height": 1.0, "max_height": 0.5}, "'min_height' (1.0) must be < 'max_height' (0.5)"),
+    ({"min_obstacle_height": 0.1}, "give both 'min_obstacle_height' and 'max_obstacle_height'"),
+    ({"min_obstacle_height": 1.0, "max_obstacle_height": 0.5},
+     "'min_obstacle_height' (1.0) must be < 'max_obstacle_height' (0.5)"),
     ({"gravity": [0.0, 0.0, 0.0]}, "'gravity' must be a finite non-zero vector"),
     ({"gravity": [0.0, 1.0, 0.0], "up": "+z"}, "leave 'up' at auto"),
     ({"depth_dir": "d"}, "'depth_dir' is only used by layout 'generic'"),
-    ({"floor_height": -1.0, "height_ref": "sensor", "min_height": 0.1, "max_height": 1.0},
-     "'floor_height' is only used with height_ref 'floor'"),
+    ({"floor_height": -1.0, "height_reference": "sensor", "min_obstacle_height": 0.1, "max_obstacle_height": 1.0},
+     "'floor_height' is only used with height_reference 'floor'"),
     ({"stride": 0}, "param 'stride'"),
     ({"depth_trunc": -1.0}, "param 'depth_trunc'"),
 ])

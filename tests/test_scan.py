@@ -10,17 +10,16 @@ import pytest
 
 import pipeline
 from pipeline.errors import ConfigError, InputFileError
-from stages.scan import (
+from stages.io.carmen import carmen_angle_increment, read_carmen
+from stages.model import DepthFrames
+from stages.transform.depth_scan import depth_to_scans
+from stages.transform.scan import (
     CAMERA_TO_LASER,
-    carmen_angle_increment,
     depth_image_scan_geometry,
     depth_rows_to_ranges,
-    depth_to_scans,
     points_to_band_ranges,
-    read_carmen,
     scan_endpoints,
 )
-from stages.types import DepthFrames
 
 W, H, FX, CX, CY = 64, 48, 40.0, 31.5, 23.5
 
@@ -116,27 +115,30 @@ def floor_and_wall_depth(height: float = 1.0, wall: float = 3.0) -> np.ndarray:
 def test_height_band_keeps_negative_heights_and_skips_the_floor():
     depth = floor_and_wall_depth()
     # the band straddles the sensor: heights below 0 are kept, not silently dropped (pointcloud_to_laserscan)
-    scans, report = depth_to_scans(frames(depth, LEVEL), method="band", min_height=-0.5, max_height=0.5,
-                                   height_ref="sensor", range_min=0.1, range_max=8.0, pixel_stride=1)
+    scans, report = depth_to_scans(frames(depth, LEVEL), method="band", min_obstacle_height=-0.5,
+                                   max_obstacle_height=0.5,
+                                   height_reference="sensor", range_min=0.1, range_max=8.0, pixel_stride=1)
     r = scans.ranges[0]
     assert report["returns"] >= 0.9 * len(r)
     assert np.allclose(r[np.isfinite(r)] * np.cos(scans.angles()[np.isfinite(r)]), 3.0, atol=0.05)
     assert np.allclose(scans.sensor_rotation[0], np.eye(3))
     # a band reaching the floor (1 m below the sensor) sees the floor first, nearer than the wall
-    low, _ = depth_to_scans(frames(depth, LEVEL), method="band", min_height=-1.5, max_height=0.5,
-                            height_ref="sensor", range_min=0.1, range_max=8.0, pixel_stride=1)
+    low, _ = depth_to_scans(frames(depth, LEVEL), method="band", min_obstacle_height=-1.5, max_obstacle_height=0.5,
+                            height_reference="sensor", range_min=0.1, range_max=8.0, pixel_stride=1)
     assert np.nanmedian(low.ranges[0]) < 2.5
     # a band above everything: empty beams are unknown (NaN) unless asked to be no-returns
-    empty, _ = depth_to_scans(frames(depth, LEVEL), method="band", min_height=2.0, max_height=3.0, pixel_stride=1)
+    empty, _ = depth_to_scans(frames(depth, LEVEL), method="band", min_obstacle_height=2.0,
+                              max_obstacle_height=3.0, pixel_stride=1)
     assert np.isnan(empty.ranges).all()
-    cleared, _ = depth_to_scans(frames(depth, LEVEL), method="band", min_height=2.0, max_height=3.0, pixel_stride=1,
+    cleared, _ = depth_to_scans(frames(depth, LEVEL), method="band", min_obstacle_height=2.0,
+                                max_obstacle_height=3.0, pixel_stride=1,
                                 empty_as_no_return=True)
     assert np.isposinf(cleared.ranges).all()
 
 
 def test_band_ranges_bin_by_angle():
     pts = np.array([[2.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 5.0]])
-    r = points_to_band_ranges(pts, pts[:, 2], np.zeros(2), 0.0, min_height=-0.1, max_height=0.1,
+    r = points_to_band_ranges(pts, pts[:, 2], np.zeros(2), 0.0, min_obstacle_height=-0.1, max_obstacle_height=0.1,
                               angle_min=-math.pi / 2, angle_max=math.pi / 2, angle_increment=math.pi / 4,
                               range_min=0.0, range_max=10.0)
     assert r.shape == (5,)
@@ -146,11 +148,12 @@ def test_band_ranges_bin_by_angle():
 
 def test_depth_to_scan_params_are_checked():
     config = {"stages": [{"stage": "load.rgbd", "params": {"path": __file__}},
-                         {"stage": "transform.depth_to_scan", "params": {"method": "band", "min_height": 0.1}}]}
-    with pytest.raises(ConfigError, match="method 'band' needs both 'min_height' and 'max_height'"):
+                         {"stage": "transform.depth_to_scan", "params": {"method": "band",
+                          "min_obstacle_height": 0.1}}]}
+    with pytest.raises(ConfigError, match="give both 'min_obstacle_height' and 'max_obstacle_height'"):
         pipeline.load_config(config)
-    config["stages"][1]["params"] = {"min_height": 0.1, "max_height": 0.5}
-    with pytest.raises(ConfigError, match="min_height, max_height only apply to method 'band'"):
+    config["stages"][1]["params"] = {"min_obstacle_height": 0.1, "max_obstacle_height": 0.5}
+    with pytest.raises(ConfigError, match="min_obstacle_height, max_obstacle_height only apply to method 'band'"):
         pipeline.load_config(config)
 
 

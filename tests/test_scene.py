@@ -16,19 +16,12 @@ from pipeline.cli import demo_config
 from pipeline.config import load_config
 from pipeline.errors import ConfigError
 from pipeline.runner import run_pipeline
-from stages.scene import (
-    LATTICE,
-    DepthCamera,
-    cast_laser_scans,
-    depth_noise_sigma,
-    generate,
-    ground_truth_cells,
-    make_scene,
-    raycasting_scene,
-    render_depth,
-    scene_geometry,
-)
-from stages.types import FREE, OCCUPIED, UNKNOWN, TernaryGrid
+from stages.model import FREE, OCCUPIED, UNKNOWN, TernaryGrid
+from stages.synthetic.building import make_scene, raycasting_scene
+from stages.synthetic.generate import generate
+from stages.synthetic.layout import LATTICE
+from stages.synthetic.sensors import DepthCamera, cast_laser_scans, depth_noise_sigma, render_depth
+from stages.synthetic.truth import ground_truth_cells, scene_geometry
 
 SMALL = DepthCamera(160, 120, 131.25, 131.25, 79.5, 59.5)  # the Kinect's field of view at a quarter of its size
 SMALL_KW = {"width": 160, "height": 120, "fx": 131.25, "fy": 131.25, "cx": 79.5, "cy": 59.5}

@@ -16,7 +16,7 @@ import pytest
 import pipeline
 from pipeline.config import load_config, yaml_load
 from pipeline.errors import ConfigError, StageError
-from stages.types import GROUND, IGNORED, OBSTACLE, OCCUPIED
+from stages.model import GROUND, IGNORED, OBSTACLE, OCCUPIED
 
 MARK = "# <-"
 
@@ -229,8 +229,12 @@ BAD_PARAMS = [
     ("align-unknown-key", "transform.align_floor", lines(f"on_fail: axis  {M}"), None,
      ["unknown param 'on_fail'", "(did you mean 'on_failure'?)"]),
     # classify.height
-    ("height-reference-invalid", "classify.height", lines(f"reference: ground  {M}"), "reference",
+    ("height-reference-invalid", "classify.height", lines(f"height_reference: ground  {M}"), "height_reference",
      ["'ground'", "'floor' or 'sensor'"]),
+    ("height-floor-nan", "classify.height", lines(f"floor_height: .nan  {M}"), "floor_height",
+     ["finite number"]),
+    ("height-old-name", "classify.height", lines(f"reference: floor  {M}"), None,
+     ["unknown param 'reference': it was renamed to 'height_reference'"]),
     ("height-min-str", "classify.height", lines(f"min_obstacle_height: low  {M}"), "min_obstacle_height",
      ["'low'", "expected float"]),
     ("height-min-list", "classify.height", lines(f"min_obstacle_height: [0.05]  {M}"), "min_obstacle_height",
@@ -373,8 +377,9 @@ GOOD_PARAMS = [
     # BUG: the inline gravity vector is a YAML list, which the strict tuple field rejects
     ("align-gravity-vector", "transform.align_floor", "{method: gravity, gravity: [0.0, 0.0, -9.81]}"),
     ("align-gravity-int-vector", "transform.align_floor", "{method: gravity, gravity: [0, 0, -1], find_height: false}"),
-    ("height-floor", "classify.height", "{reference: floor, min_obstacle_height: 0, max_obstacle_height: 1.8}"),
-    ("height-sensor", "classify.height", "{reference: sensor, min_obstacle_height: -1.5, max_obstacle_height: 0.5}"),
+    ("height-floor", "classify.height", "{height_reference: floor, min_obstacle_height: 0, max_obstacle_height: 1.8}"),
+    ("height-sensor", "classify.height",
+     "{height_reference: sensor, min_obstacle_height: -1.5, max_obstacle_height: 0.5}"),
     ("slope-hybrid", "classify.slope", "{normal_thresh_deg: 89.9, search: hybrid, radius: 0.1, max_nn: 3}"),
     ("slope-knn-keyframe", "classify.slope", "{normal_thresh_deg: 1, search: knn, max_nn: 1000, scope: keyframe}"),
     ("smooth-min", "post.smooth", "{kernel_size: 1, sigma: 0}"),
@@ -553,7 +558,7 @@ def test_outliers_removing_every_point_is_reported_by_filter_outliers(tmp_path: 
 def test_run_classify_height(tmp_path: Path, reference: str) -> None:
     lo, hi = (0.3, 2.0) if reference == "floor" else (-0.9, 0.8)  # the sensors are 1.2 m up
     result = run_stage(tmp_path, "classify.height",
-                       f"{{reference: {reference}, min_obstacle_height: {lo}, max_obstacle_height: {hi}}}")
+                       f"{{height_reference: {reference}, min_obstacle_height: {lo}, max_obstacle_height: {hi}}}")
     report = report_of(result, "classify.height")
     assert set(report) == {"obstacle", "ground", "ignored"}
     assert report["obstacle"] + report["ground"] + report["ignored"] == points_in(result)

@@ -1,0 +1,79 @@
+"""``classify.*`` stages: label points as obstacle, ground (free-floor evidence) or ignored. The
+algorithms are in :mod:`stages.classify`."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pipeline.params import HeightBandParams, StageParams, param
+from pipeline.progress import progress_callback
+from pipeline.registry import stage
+from stages.classify.height import class_counts, height_band_classes, point_heights
+from stages.classify.slope import mean_slope_angles, per_frame_slope_angles, slope_angles, slope_classes
+from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
+
+
+def _need_ground_frame(cloud: PointMap) -> None:
+    if cloud.up != "+z":
+        raise ValueError(f"cloud is not in the z-up ground frame (up is {cloud.up!r}); add "
+                         "transform.ground_frame or transform.align_floor before it")
+    if cloud.n_points == 0:
+        raise ValueError("cloud has no points (empty cloud)")
+
+
+class HeightParams(HeightBandParams):
+    height_reference: Literal["floor", "sensor"] = param(
+        "floor", description="heights above the floor (z = 0, after transform.align_floor), or relative "
+                             "to the observing sensors (the source system's camera-frame test)")
+    min_obstacle_height: float = param(0.05, unit="units",
+                                       description="below: ground (adds visits only); sensor reference: "
+                                                   "negative, e.g. -1.5 m for a camera 1.6 m up")
+    max_obstacle_height: float = param(2.0, unit="units",
+                                       description="above: ignored (ceilings, overhangs above the robot)")
+    floor_height: float | None = param(None, unit="units", allow_inf_nan=False,
+                                       description="map z of the floor (default 0: the floor as "
+                                                   "transform.align_floor leaves it)")
+
+
+@stage("classify.height", version=1, params=HeightParams, inputs=("cloud",), outputs=("cloud",),
+       description="Height band: below min → ground (visits only), between → obstacle, above max → ignored")
+def run_height(inputs: dict, params: HeightParams) -> dict:
+    cloud: PointMap = inputs["cloud"]
+    _need_ground_frame(cloud)
+    heights = point_heights(cloud, params.height_reference)
+    if params.floor_height is not None:
+        heights = heights - params.floor_height
+    classes = height_band_classes(heights,
+                                  min_obstacle_height=params.min_obstacle_height,
+                                  max_obstacle_height=params.max_obstacle_height)
+    # a point another stage already ignored stays ignored
+    classes[cloud.point_class == IGNORED] = IGNORED
+    return {"cloud": cloud.replace(point_class=classes), "report": class_counts(classes)}
+
+
+class SlopeParams(StageParams):
+    normal_thresh_deg: float = param(75.0, unit="deg", gt=0, lt=90,
+                                     description="horizontal (→ ground) if the normal is within 90° - this of up")
+    search: Literal["hybrid", "knn"] = param("hybrid", description="Open3D KD-tree search for the normals")
+    radius: float = param(0.25, unit="units", gt=0, description="hybrid search radius")
+    max_nn: int = param(20, ge=3, le=1000, description="neighbours (hybrid: at most; knn: exactly)")
+    scope: Literal["map", "keyframe"] = param(
+        "map", description="normals on the whole map, or within each keyframe's visible points (mean angle)")
+
+
+@stage("classify.slope", version=1, params=SlopeParams, inputs=("cloud",), outputs=("cloud",),
+       description="Open3D normals (KD-tree); obstacle points on horizontal surfaces become ground")
+def run_slope(inputs: dict, params: SlopeParams) -> dict:
+    cloud: PointMap = inputs["cloud"]
+    _need_ground_frame(cloud)
+    radius = params.radius if params.search == "hybrid" else None
+    if params.scope == "map":
+        theta = slope_angles(cloud.points, radius=radius, max_nn=params.max_nn)
+    else:
+        with progress_callback() as progress:
+            theta_sum, votes = per_frame_slope_angles(cloud, radius=radius, max_nn=params.max_nn, progress=progress)
+        theta = mean_slope_angles(theta_sum, votes)
+    classes = slope_classes(theta, cloud.point_class, normal_thresh_deg=params.normal_thresh_deg)
+    report = class_counts(classes)
+    report["to_ground"] = int(((classes == GROUND) & (cloud.point_class == OBSTACLE)).sum())
+    return {"cloud": cloud.replace(point_class=classes), "report": report}

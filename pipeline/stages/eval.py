@@ -1,0 +1,64 @@
+"""``eval.*`` stages: score a map against a reference, and how navigable it is.
+
+The algorithms are plain functions of :mod:`stages.eval` (:func:`stages.eval.compare_maps`,
+:func:`stages.eval.navigability`); these wrappers write their JSON and PNG files.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pipeline.params import OutputPath, StageParams, param
+from pipeline.registry import stage
+from stages.eval import compare_maps, metrics_report, navigability, write_comparison, write_navigability
+from stages.model import FileSet, TernaryGrid
+
+
+class CompareParams(StageParams):
+    align: Literal["none", "similarity", "image"] = param(
+        "none", description="none: shared frame; similarity: Umeyama on the two trajectories (frame by frame); "
+                            "image: OpenCV ECC on the occupied cells")
+    resolution: float | None = param(None, unit="units", gt=0,
+                                     description="common cell size (default: the coarser of the two maps')")
+    image_motion: Literal["euclidean", "affine"] = param("euclidean", description="ECC motion model (image)")
+    estimate_scale: bool = param(True, description="similarity: estimate the scale (monocular maps)")
+    metrics: OutputPath = param("compare.json", description="metrics JSON to write, relative to output_dir")
+    overlay: OutputPath = param("compare.png", description="overlay PNG (agree / missed / extra / unknown)")
+
+
+@stage("eval.compare", version=1, params=CompareParams, inputs=("ternary", "reference"), outputs=("files",),
+       sink=True, description="Score a map against a reference (completeness, accuracy, ratio correct, "
+                              "occupied P/R/F1/IoU, ADNN) after aligning them; JSON + overlay PNG")
+def run_compare(inputs: dict, params: CompareParams) -> dict:
+    try:
+        comparison = compare_maps(inputs["ternary"], inputs["reference"], align=params.align,
+                                  resolution=params.resolution, image_motion=params.image_motion,
+                                  estimate_scale=params.estimate_scale)
+    except ValueError as exc:
+        empty = "no known cells" in str(exc)
+        raise ValueError(str(exc) if empty else f"param 'align' ({params.align}): {exc}") from None
+    metrics_path, overlay_path = write_comparison(comparison, params.metrics, params.overlay)
+    return {"files": FileSet({"metrics": str(metrics_path), "overlay": str(overlay_path)}),
+            "report": metrics_report(comparison)}
+
+
+class NavigabilityParams(StageParams):
+    robot_radius: float = param(0.3, unit="units", ge=0, description="radius of the round robot (obstacles are "
+                                                                      "inflated by it)")
+    spacing: float = param(5.0, unit="units", gt=0, description="distance between waypoints along the trajectory")
+    unknown_is_obstacle: bool = param(True, description="inflate unknown cells too (false: plan through them)")
+    max_detour: float = param(1.5, ge=1, description="a path longer than this × the driven stretch is blocked")
+    image: OutputPath = param("navigability.png", description="PNG of the planned paths, relative to output_dir")
+    metrics: OutputPath = param("navigability.json", description="JSON of the result, relative to output_dir")
+
+
+@stage("eval.navigability", version=1, params=NavigabilityParams, inputs=("ternary",), outputs=("files",),
+       sink=True, description="Plan paths (skimage MCP) between trajectory waypoints around obstacles inflated "
+                              "by the robot radius; the traversable fraction of the trajectory + PNG")
+def run_navigability(inputs: dict, params: NavigabilityParams) -> dict:
+    ternary: TernaryGrid = inputs["ternary"]
+    settings = {"robot_radius": params.robot_radius, "spacing": params.spacing,
+                "unknown_is_obstacle": params.unknown_is_obstacle, "max_detour": params.max_detour}
+    result = navigability(ternary.cells, ternary.geometry, ternary.frame_xy, **settings)
+    image_path, metrics_path = write_navigability(ternary, result, params.image, params.metrics, **settings)
+    return {"files": FileSet({"image": str(image_path), "metrics": str(metrics_path)}), "report": result.report}

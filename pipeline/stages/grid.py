@@ -1,0 +1,165 @@
+"""``grid.*`` stages: ray-cast observations into counters (``grid.counters``), or map laser scans and 3D
+points with the log-odds inverse range sensor model (``grid.logodds``). The algorithms are
+:mod:`stages.grid`."""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal
+
+import numpy as np
+from pydantic import model_validator
+
+from pipeline.params import ExtentParams, param
+from pipeline.progress import progress_callback
+from pipeline.registry import stage
+from stages.grid import (
+    LOGODDS_MAX_CELLS,
+    count_observations,
+    counter_geometry,
+    fixed_geometry,
+    logodds_geometry,
+    map_logodds,
+    probability_from_logodds,
+)
+from stages.model import GridGeometry, LaserScans, PointMap, ProbabilityGrid
+
+# -- grid.counters -------------------------------------------------------------------------------------
+
+
+class CountersParams(ExtentParams):
+    resolution: float = param(0.1, unit="units/cell", gt=0,
+                              description="cell size (m per cell for metric maps; 1/scale_factor of the source)")
+    local_counters: bool = param(True, description="at most one vote per cell per keyframe, occupied wins")
+    ground_rays: bool = param(True, description="ground points also clear their ray (False: visit own cell only)")
+    threads: int = param(0, ge=0, le=256, description="kernel threads (0 = all cores)")
+
+
+def _check_counters_cloud(cloud: PointMap) -> None:
+    if cloud.up != "+z":
+        raise ValueError(f"cloud is not in the z-up ground frame (up is {cloud.up!r}); "
+                         "add a transform.ground_frame stage before it")
+    if cloud.n_frames == 0:
+        raise ValueError("cloud has no frames (empty trajectory)")
+    if cloud.n_observations == 0:
+        raise ValueError("cloud has no observations: no frame observes any point (empty cloud?)")
+    if not np.isfinite(cloud.frame_position).all():
+        bad = int(np.flatnonzero(~np.isfinite(cloud.frame_position).all(axis=1))[0])
+        raise ValueError(f"frame {bad} (t={cloud.frame_time[bad]}) has a non-finite position")
+
+
+@stage("grid.counters", version=1, params=CountersParams, inputs=("cloud",), outputs=("counters",),
+       description="Bresenham ray casting of keyframe→point rays into visit/occupied counters")
+def run_counters(inputs: dict, params: CountersParams) -> dict:
+    cloud: PointMap = inputs["cloud"]
+    _check_counters_cloud(cloud)
+    if params.extent == "fixed":
+        geometry = fixed_geometry(params.x_min, params.x_max, params.y_min, params.y_max, params.resolution)
+    else:
+        geometry = counter_geometry(cloud, resolution=params.resolution, padding=params.padding)
+        if geometry.width * geometry.height > params.max_cells:
+            raise ValueError(f"automatic extent gives {geometry.width}x{geometry.height} cells; "
+                             "raise 'resolution' or use a fixed extent")
+    with progress_callback() as progress:
+        counters, report = count_observations(cloud, geometry, local=params.local_counters,
+                                              ground_rays=params.ground_rays,
+                                              threads=params.threads or None, progress=progress)
+    if report["rays"] == 0:
+        raise ValueError("no observed point falls inside the grid extent "
+                         f"(x[{geometry.origin_x:.3g}, ...], y[{geometry.origin_y:.3g}, ...])")
+    return {"counters": counters, "report": report}
+
+
+# -- grid.logodds --------------------------------------------------------------------------------------
+
+
+class LogOddsParams(ExtentParams):
+    source: Literal["auto", "scans", "cloud"] = param(
+        "auto", description="map the laser scans or the 3D points (auto: scans when a stage made them)")
+    variant: Literal["ray", "beam"] = param("ray", description="ray: ray casting (fast); beam: the source system's "
+                                                               "per-cell cone model (slow reference, scans only)")
+    resolution: float = param(0.05, unit="m/cell", gt=0, description="cell size")
+    l_occ: float = param(1.0, description="log-odds of the model at a return (the source system: +1)")
+    l_free: float = param(-1.0, description="log-odds of the model before a return (the source system: -1)")
+    l0: float = param(0.0, description="prior log-odds (0: p = 0.5)")
+    alpha: float = param(0.1, unit="m", gt=0, description="obstacle thickness α around a return")
+    z_max: float = param(6.0, unit="m", gt=0, description="readings at or beyond are not returns (Kinect system: 6)")
+    clear_range: float | None = param(None, unit="m", ge=0,
+                                      description="no-returns and readings >= z_max clear this far (default z_max)")
+    l_min: float = param(-2.0, description="clamp: lowest log-odds (p_occ 0.12)")
+    l_max: float = param(3.5, description="clamp: highest log-odds (p_occ 0.97)")
+
+    #: 16 bytes per cell of kernel state
+    max_cells: ClassVar[int] = LOGODDS_MAX_CELLS
+
+    @model_validator(mode="after")
+    def _check_model(self) -> LogOddsParams:
+        if not self.l_free < self.l0 < self.l_occ:
+            raise ValueError(f"need l_free < l0 < l_occ (got l_free={self.l_free}, l0={self.l0}, l_occ={self.l_occ}): "
+                             "a return must raise the occupancy and a pass lower it")
+        if not self.l_min < self.l0 < self.l_max:
+            raise ValueError(f"need l_min < l0 < l_max (got l_min={self.l_min}, l0={self.l0}, l_max={self.l_max})")
+        return self
+
+
+def _check_finite_poses(what: str, positions: np.ndarray, rotations: np.ndarray) -> None:
+    bad = ~(np.isfinite(positions).all(axis=1) & np.isfinite(rotations).all(axis=(1, 2)))
+    if bad.any():
+        raise ValueError(f"{what} {int(np.flatnonzero(bad)[0])} has a non-finite pose")
+
+
+def _logodds_source(inputs: dict, params: LogOddsParams) -> tuple[str, LaserScans | PointMap, np.ndarray]:
+    """The source to map (``"scans"`` or ``"cloud"``), checked, and its sensors' ground-plane positions."""
+    scans: LaserScans | None = inputs.get("scans")
+    cloud: PointMap | None = inputs.get("cloud")
+    which = params.source
+    if which == "auto":
+        which = "scans" if scans is not None else "cloud"
+    source = scans if which == "scans" else cloud
+    if source is None:
+        raise ValueError(f"needs a {which!r} input but no earlier stage produces one "
+                         "(add load.carmen or transform.depth_to_scan for scans, load.* for a cloud)")
+    if which == "scans":
+        if source.n_scans == 0:
+            raise ValueError("no scans")
+        _check_finite_poses("scan", source.sensor_position, source.sensor_rotation)
+        return which, source, source.sensor_position[:, :2].copy()
+    if source.up != "+z":
+        raise ValueError(f"cloud is not in the z-up ground frame (up is {source.up!r}); "
+                         "add a transform.ground_frame stage before it")
+    if source.n_frames == 0 or source.n_observations == 0:
+        raise ValueError("cloud has no frames or no observed points (was load.rgbd's output 'depth'? "
+                         "then map its scans)")
+    _check_finite_poses("frame", source.frame_position, source.frame_rotation)
+    if params.variant == "beam":
+        raise ValueError("variant 'beam' needs laser scans (source 'scans'), not 3D points")
+    return which, source, source.frame_position[:, :2].copy()
+
+
+def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridGeometry:
+    if params.extent == "fixed":
+        geometry = fixed_geometry(params.x_min, params.x_max, params.y_min, params.y_max, params.resolution)
+    else:
+        geometry = logodds_geometry(source, resolution=params.resolution, padding=params.padding, z_max=params.z_max)
+    if geometry.width * geometry.height > params.max_cells:
+        raise ValueError(f"the extent gives {geometry.width}x{geometry.height} cells (max {params.max_cells:.3g}); "
+                         "raise 'resolution' or use a fixed extent")
+    return geometry
+
+
+@stage("grid.logodds", version=1, params=LogOddsParams, optional_inputs=("scans", "cloud"),
+       needs_one_of=("scans", "cloud"),
+       outputs=("probability",),
+       description="Log-odds occupancy, inverse range sensor model, of laser scans or 3D points (one update per "
+                   "cell per frame, clamped)")
+def run_logodds(inputs: dict, params: LogOddsParams) -> dict:
+    which, source, frame_xy = _logodds_source(inputs, params)
+    geometry = _logodds_grid(source, params)
+    with progress_callback() as progress:
+        logodds, observed, report = map_logodds(source, geometry, variant=params.variant, l_occ=params.l_occ,
+                                                l_free=params.l_free, l0=params.l0, alpha=params.alpha,
+                                                z_max=params.z_max, clear_range=params.clear_range,
+                                                l_min=params.l_min, l_max=params.l_max, progress=progress)
+    if report["known_cells"] == 0:
+        raise ValueError("no beam reached the grid (every return beyond z_max, or outside a fixed extent)")
+    p_free = probability_from_logodds(logodds, observed)
+    return {"probability": ProbabilityGrid(geometry, p_free, frame_xy), "report": {"source": which, **report}}

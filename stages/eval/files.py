@@ -1,0 +1,191 @@
+"""A comparison's files: the metrics JSON and the overlay PNG, and ``cloudgrid compare`` on two map files.
+
+The maps are read through :mod:`stages.io.map_reader` (as Nav2 reads them); files are written
+atomically (:mod:`stages.io.files`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from ..errors import InputFileError
+from ..io.files import atomic_path
+from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry
+from .metrics import Comparison, compare_maps
+
+# BGR colours of the comparison overlay
+OVERLAY_COLOURS = {
+    "agree_free": (255, 255, 255),      # both free
+    "agree_occupied": (0, 0, 0),        # both occupied
+    "missed": (40, 40, 220),            # occupied in the reference, not in the map (red)
+    "extra": (220, 120, 20),            # occupied in the map, free in the reference (blue)
+    "unknown": (80, 190, 240),          # free in the reference, unknown in the map (amber)
+    "outside": (205, 205, 205),         # the reference does not know the cell (grey)
+    "outside_occupied": (235, 200, 170),  # occupied in the map where the reference knows nothing
+}
+
+
+def overlay_image(comparison: Comparison, *, upscale: int = 1) -> np.ndarray:
+    """A BGR picture (row 0 = top) of where the map agrees with the reference, in four colours.
+
+    **agree** (white where both are free, black where both are occupied), **missed** (red: an obstacle of
+    the reference the map lacks), **extra** (blue: an obstacle of the map where the reference is free),
+    **unknown** (amber: the reference knows the cell, the map does not). Cells the reference does not know
+    are grey; an obstacle of the map there is a pale blue.
+
+    Parameters
+    ----------
+    comparison : Comparison
+    upscale : int
+        Pixels per cell along each axis.
+
+    Returns
+    -------
+    (H * upscale, W * upscale, 3) uint8
+        BGR, :data:`OVERLAY_COLOURS`.
+    """
+    m, r = comparison.map_cells, comparison.ref_cells
+    img = np.empty((*m.shape, 3), np.uint8)
+    img[:] = OVERLAY_COLOURS["outside"]
+    ref_known = r != UNKNOWN
+    img[(r == FREE) & (m == FREE)] = OVERLAY_COLOURS["agree_free"]
+    img[(r == OCCUPIED) & (m == OCCUPIED)] = OVERLAY_COLOURS["agree_occupied"]
+    img[(r == OCCUPIED) & (m != OCCUPIED)] = OVERLAY_COLOURS["missed"]
+    img[(r == FREE) & (m == OCCUPIED)] = OVERLAY_COLOURS["extra"]
+    img[ref_known & (m == UNKNOWN) & (r == FREE)] = OVERLAY_COLOURS["unknown"]
+    img[~ref_known & (m == OCCUPIED)] = OVERLAY_COLOURS["outside_occupied"]
+    img = np.ascontiguousarray(img[::-1])
+    if upscale > 1:
+        img = cv2.resize(img, None, fx=upscale, fy=upscale, interpolation=cv2.INTER_NEAREST)
+    return img
+
+
+def _auto_upscale(geometry: GridGeometry) -> int:
+    """Pixels per cell of a picture about 1000 pixels across (1 to 16)."""
+    return max(1, min(16, 1000 // max(geometry.width, geometry.height)))
+
+
+def _json_value(v):
+    """``v`` with NumPy scalars made Python ones and non-finite floats None (JSON has no NaN)."""
+    if isinstance(v, float | np.floating):
+        return None if not math.isfinite(float(v)) else float(v)
+    if isinstance(v, dict):
+        return {k: _json_value(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_value(x) for x in v]
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def comparison_record(comparison: Comparison, **about: object) -> dict:
+    """What the metrics JSON holds: the metrics, the alignment, the lattice and anything in ``about``.
+
+    Parameters
+    ----------
+    comparison : Comparison
+    **about
+        Entries written first (``map=``, ``reference=``: what was compared).
+
+    Returns
+    -------
+    dict
+        JSON-ready (NaN → None).
+    """
+    g = comparison.geometry
+    return _json_value({
+        **about,
+        "metrics": comparison.metrics,
+        "alignment": {**comparison.alignment, "matrix": comparison.transform.tolist()},
+        "lattice": {"resolution": g.resolution, "origin": [g.origin_x, g.origin_y], "width": g.width,
+                    "height": g.height},
+        "overlay_colours_bgr": {k: list(v) for k, v in OVERLAY_COLOURS.items()},
+    })
+
+
+def write_comparison(comparison: Comparison, metrics_path: str | Path, overlay_path: str | Path,
+                     **about: object) -> tuple[Path, Path]:
+    """Write the metrics JSON and the overlay PNG, both atomically (both or neither).
+
+    Parameters
+    ----------
+    comparison : Comparison
+    metrics_path, overlay_path : path
+        The JSON (:func:`comparison_record`) and the PNG (:func:`overlay_image`) to write.
+    **about
+        Passed to :func:`comparison_record`.
+
+    Returns
+    -------
+    metrics_path, overlay_path : Path
+    """
+    record = comparison_record(comparison, **about)
+    ok, png = cv2.imencode(".png", overlay_image(comparison, upscale=_auto_upscale(comparison.geometry)))
+    if not ok:
+        raise RuntimeError("OpenCV could not encode the overlay PNG")
+    metrics_path, overlay_path = Path(metrics_path), Path(overlay_path)
+    with atomic_path(metrics_path) as tmp_json, atomic_path(overlay_path) as tmp_png:
+        tmp_json.write_text(json.dumps(record, indent=1) + "\n")
+        tmp_png.write_bytes(png.tobytes())
+    return metrics_path, overlay_path
+
+
+def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, output_dir: str | Path = ".",
+                      align: Literal["none", "similarity", "image"] = "none", resolution: float | None = None,
+                      image_motion: Literal["euclidean", "affine"] = "euclidean",
+                      estimate_scale: bool = True) -> tuple[Comparison, Path, Path]:
+    """``cloudgrid compare``: read two map_server maps, compare them, write ``<map>_vs_<ref>.{json,png}``.
+
+    With ``align="similarity"`` each map's trajectory is read from the NPZ beside its YAML
+    (:func:`stages.io.map_reader.read_map_trajectory`). Errors name the file they are about.
+
+    Parameters
+    ----------
+    map_yaml, ref_yaml : path
+        map_server YAML files of the map and of the reference.
+    output_dir : path
+        Where the JSON and the PNG are written.
+    align, resolution, image_motion, estimate_scale
+        As :func:`~stages.eval.metrics.compare_maps`.
+
+    Returns
+    -------
+    comparison : Comparison
+    metrics_path, overlay_path : Path
+
+    Raises
+    ------
+    InputFileError
+        A map that cannot be read, has no known cell or (``similarity``) no trajectory, or a comparison
+        that fails (naming both files).
+    """
+    # imported here: stages.io.map_reader resamples rotated maps with stages.eval.resample
+    from ..io.map_reader import read_map_server, read_map_trajectory
+
+    grids = []
+    for path in (map_yaml, ref_yaml):
+        xy = read_map_trajectory(path) if align == "similarity" else None
+        grid = read_map_server(path, frame_xy=xy)
+        if not (grid.cells != UNKNOWN).any():
+            raise InputFileError(path, "the map has no known cells (every cell is unknown): nothing to compare")
+        if align == "similarity" and xy is None:
+            raise InputFileError(path, f"--align similarity needs the map's trajectory: no "
+                                       f"{Path(path).with_suffix('.npz').name} with 'frame_xy' beside it "
+                                       "(export.npz writes one)")
+        grids.append(grid)
+    try:
+        comparison = compare_maps(grids[0], grids[1], align=align, resolution=resolution,
+                                  image_motion=image_motion, estimate_scale=estimate_scale)
+    except ValueError as exc:
+        raise InputFileError(f"{map_yaml} vs {ref_yaml}", f"--align {align}: {exc}") from None
+    stem = f"{Path(map_yaml).stem}_vs_{Path(ref_yaml).stem}"
+    out = Path(output_dir)
+    metrics_path, overlay_path = write_comparison(comparison, out / f"{stem}.json", out / f"{stem}.png",
+                                                  map=str(map_yaml), reference=str(ref_yaml))
+    return comparison, metrics_path, overlay_path

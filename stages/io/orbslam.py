@@ -1,0 +1,159 @@
+"""ORB-SLAM map dumps: keyframe trajectories with their map points and observations, or with a plain
+point cloud whose observations are estimated from the keyframes' frustums.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputFileError
+from ..model import OBSTACLE, PointMap, sort_observations
+from ..progress import ProgressCallback
+from ..transform.visibility import frustum_visibility
+from .pointcloud import read_point_cloud
+from .text import read_ragged_table
+from .trajectory import match_timestamps, read_trajectory
+
+
+def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Read an ORB-SLAM2 dump: ``x y z t_1 ... t_k`` per map point (timestamps of observing keyframes).
+
+    Parameters
+    ----------
+    path : str or Path
+        The dump (plain or gzip).
+
+    Returns
+    -------
+    points : (P, 3) float64
+        Map point positions, SLAM units.
+    obs_point : (E,) int64
+        Index of the point of each observation.
+    obs_time : (E,) float64
+        Keyframe timestamp of each observation.
+    line_numbers : (P,) int64
+        The 1-based line of each point.
+    """
+    values, counts, lines = read_ragged_table(path)
+    if counts.size == 0:
+        raise InputFileError(path, "no map points found (empty file?)")
+    short = np.flatnonzero(counts < 3)
+    if short.size:
+        k = short[0]
+        raise InputFileError(path, f"expected 'x y z t_1 ... t_k', found {counts[k]} numbers", int(lines[k]))
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    xyz_index = starts[:, None] + np.arange(3)
+    points = values[xyz_index]
+    finite = np.isfinite(points).all(axis=1)
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        raise InputFileError(path, "non-finite map point position (NaN or inf)", int(lines[k]))
+    n_obs = counts - 3
+    obs_point = np.repeat(np.arange(len(counts)), n_obs)
+    is_xyz = np.zeros(values.size, dtype=bool)
+    is_xyz[xyz_index.ravel()] = True
+    obs_time = values[~is_xyz]
+    if not np.isfinite(obs_time).all():
+        k = int(obs_point[np.flatnonzero(~np.isfinite(obs_time))[0]])
+        raise InputFileError(path, "non-finite keyframe timestamp", int(lines[k]))
+    return points, obs_point, obs_time, lines
+
+
+def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, trajectory_format: str = "auto",
+                      times_path: str | Path | None = None, timestamp_tolerance: float = 1e-4,
+                      up: str = "-y", units: str = "slam") -> tuple[PointMap, dict]:
+    """Load an ORB-SLAM2 keyframe trajectory and its map points with observing-keyframe timestamps.
+
+    Observations whose timestamp matches no keyframe (culled keyframes) are skipped and counted.
+
+    Parameters
+    ----------
+    trajectory : str or Path
+        Keyframe trajectory, TUM or KITTI (:func:`~stages.io.trajectory.read_trajectory`).
+    map_points : str or Path
+        The dump (:func:`read_orbslam_map_points`).
+    trajectory_format : {"auto", "tum", "kitti"}
+        The trajectory's format.
+    times_path : str or Path, optional
+        KITTI ``times.txt``.
+    timestamp_tolerance : float
+        Largest ``|t_obs - t_keyframe|`` of a match, seconds.
+    up : str
+        The world axis pointing up (ORB-SLAM: ``"-y"``).
+    units : {"slam", "m"}
+        ``"slam"`` for an arbitrary monocular scale, ``"m"`` if metric.
+
+    Returns
+    -------
+    cloud : PointMap
+        In the SLAM world frame (``up`` as given); every point an OBSTACLE.
+    report : dict
+        ``keyframes``, ``map_points``, ``observations``, ``culled_observations`` (skipped),
+        ``unobserved_points`` (points left with no observer).
+    """
+    times, positions, rotations = read_trajectory(trajectory, trajectory_format, times_path)
+    points, obs_point, obs_time, _ = read_orbslam_map_points(map_points)
+    obs_frame = match_timestamps(obs_time, times, timestamp_tolerance)
+    culled = obs_frame < 0
+    obs_frame, obs_point = sort_observations(obs_frame[~culled], obs_point[~culled])
+    # a point listed twice for one keyframe is one observation
+    if obs_frame.size:
+        keep = np.ones(obs_frame.size, dtype=bool)
+        keep[1:] = (obs_frame[1:] != obs_frame[:-1]) | (obs_point[1:] != obs_point[:-1])
+        obs_frame, obs_point = obs_frame[keep], obs_point[keep]
+    observed = np.zeros(len(points), dtype=bool)
+    observed[obs_point] = True
+    cloud = PointMap(times, positions, rotations, points, np.full(len(points), OBSTACLE, np.uint8),
+                     obs_frame, obs_point, up=up, units=units)
+    report = {
+        "keyframes": int(len(times)),
+        "map_points": int(len(points)),
+        "observations": int(obs_frame.size),
+        "culled_observations": int(culled.sum()),
+        "unobserved_points": int((~observed).sum()),
+    }
+    return cloud, report
+
+
+def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, trajectory_format: str = "auto",
+                              times_path: str | Path | None = None, up: str = "-y", units: str = "slam",
+                              fov_x_deg: float = 90.0, fov_y_deg: float = 70.0, min_range: float = 0.1,
+                              max_range: float = 30.0, progress: ProgressCallback | None = None
+                              ) -> tuple[PointMap, dict]:
+    """Load a plain trajectory plus a point cloud without observations; visibility from camera frustums.
+
+    Parameters
+    ----------
+    trajectory : str or Path
+        Keyframe trajectory, TUM or KITTI.
+    cloud : str or Path
+        Point cloud file (:func:`~stages.io.pointcloud.read_point_cloud`).
+    trajectory_format, times_path, up, units
+        As :func:`load_orbslam_dump`.
+    fov_x_deg, fov_y_deg : float
+        Full field of view of the cameras, degrees.
+    min_range, max_range : float
+        Visible distances from a camera, the cloud's units.
+    progress : callable, optional
+        ``progress(done, total, description)`` over the keyframes.
+
+    Returns
+    -------
+    cloud : PointMap
+        In the SLAM world frame; every point an OBSTACLE.
+    report : dict
+        ``keyframes``, ``map_points``, ``observations``, ``unobserved_points``.
+    """
+    times, positions, rotations = read_trajectory(trajectory, trajectory_format, times_path)
+    points = read_point_cloud(cloud)
+    obs_frame, obs_point = frustum_visibility(points, positions, rotations, fov_x_deg=fov_x_deg,
+                                              fov_y_deg=fov_y_deg, min_range=min_range,
+                                              max_range=max_range, progress=progress)
+    observed = np.zeros(len(points), dtype=bool)
+    observed[obs_point] = True
+    cloud_map = PointMap(times, positions, rotations, points, np.full(len(points), OBSTACLE, np.uint8),
+                         obs_frame, obs_point, up=up, units=units)
+    return cloud_map, {"keyframes": int(len(times)), "map_points": int(len(points)),
+                       "observations": int(obs_frame.size), "unobserved_points": int((~observed).sum())}

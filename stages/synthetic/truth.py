@@ -1,0 +1,139 @@
+"""The exact ground truth of the procedural building, for a robot's height band.
+
+A cell is OCCUPIED when any solid whose height range meets the robot's band
+``[min_obstacle_height, max_obstacle_height]`` covers part of it (the boxes' footprints are rasterised,
+every cell the footprint overlaps with a positive area); FREE when it lies on the building's floor
+otherwise; UNKNOWN outside the building. So with a band up to 0.6 m the table's legs are occupied and
+the floor under its top is free; with a band up to 0.8 m the whole table is occupied. The grid is the
+building's bounds plus ``padding``, snapped to whole cells (:func:`stages.grid.geometry.auto_geometry`),
+so a map made with the same resolution lies on the same lattice.
+
+The **observed** area (:class:`ObservedArea`) holds the cells the depth camera saw: a cell is observed
+when a noise-free depth ray within the valid range ends on the floor in it, or on a solid surface in it
+at a height within the band (counting the pixels a random dropout or a grazing angle loses: the sensor
+looked there). Completeness against a reference cut to it is the completeness of the observed area.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..grid.geometry import auto_geometry
+from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
+from .building import Scene
+
+
+def scene_geometry(scene: Scene, *, resolution: float = 0.05, padding: float = 0.5) -> GridGeometry:
+    """The ground-truth grid: the building's outer bounds plus ``padding``, snapped to whole cells.
+
+    Parameters
+    ----------
+    scene : Scene
+    resolution : float
+        Cell size, metres per cell.
+    padding : float
+        Margin around the building, metres.
+
+    Returns
+    -------
+    GridGeometry
+        Any grid of that resolution with a whole-cell origin shares its lattice.
+    """
+    f = scene.footprint
+    return auto_geometry(np.array([[f[0], f[1]], [f[2], f[3]]]), resolution, padding)
+
+
+def _cell_span(lo: float, hi: float, origin: float, resolution: float, n: int) -> tuple[int, int]:
+    """Cells ``[a, b)`` that the interval ``[lo, hi]`` overlaps with a positive length."""
+    a = math.floor((lo - origin) / resolution + 1e-6)
+    b = math.ceil((hi - origin) / resolution - 1e-6)
+    return max(a, 0), min(b, n)
+
+
+def ground_truth_cells(scene: Scene, geometry: GridGeometry, *, min_obstacle_height: float,
+                       max_obstacle_height: float) -> np.ndarray:
+    """The exact occupancy of the scene for a robot's height band, rasterised on ``geometry``.
+
+    A cell is :data:`~stages.model.OCCUPIED` when the footprint of a solid box whose height range
+    ``[z0, z1]`` meets ``[min_obstacle_height, max_obstacle_height]`` (closed intervals; the floor slab
+    never counts) overlaps the cell with a positive area; :data:`~stages.model.FREE` when it overlaps the
+    building's footprint otherwise; :data:`~stages.model.UNKNOWN` outside the building.
+
+    Parameters
+    ----------
+    scene : Scene
+    geometry : GridGeometry
+    min_obstacle_height, max_obstacle_height : float
+        The robot's band, metres above the floor.
+
+    Returns
+    -------
+    (H, W) int8
+    """
+    if not min_obstacle_height < max_obstacle_height:
+        raise ValueError(f"min_obstacle_height ({min_obstacle_height}) must be < max_obstacle_height "
+                         f"({max_obstacle_height})")
+    g = geometry
+    cells = np.full(g.shape, UNKNOWN, np.int8)
+    f = scene.footprint
+    x0, x1 = _cell_span(f[0], f[2], g.origin_x, g.resolution, g.width)
+    y0, y1 = _cell_span(f[1], f[3], g.origin_y, g.resolution, g.height)
+    cells[y0:y1, x0:x1] = FREE
+    for box, label in zip(scene.boxes, scene.labels, strict=True):
+        if label == "floor" or box[5] < min_obstacle_height or box[2] > max_obstacle_height:
+            continue
+        x0, x1 = _cell_span(box[0], box[3], g.origin_x, g.resolution, g.width)
+        y0, y1 = _cell_span(box[1], box[4], g.origin_y, g.resolution, g.height)
+        cells[y0:y1, x0:x1] = OCCUPIED
+    return cells
+
+
+def ternary_of(cells: np.ndarray, geometry: GridGeometry, frame_xy: np.ndarray) -> TernaryGrid:
+    """A TernaryGrid of ground-truth ``cells`` (p_free 1 / 0 / NaN).
+
+    Parameters
+    ----------
+    cells : (H, W) int8
+        FREE / OCCUPIED / UNKNOWN on ``geometry``.
+    geometry : GridGeometry
+    frame_xy : (F, 2) float
+        The trajectory it carries, metres.
+
+    Returns
+    -------
+    TernaryGrid
+    """
+    p_free = np.where(cells == FREE, 1.0, np.where(cells == OCCUPIED, 0.0, np.nan)).astype(np.float32)
+    return TernaryGrid(geometry, cells, p_free, np.asarray(frame_xy, np.float64))
+
+
+@dataclass
+class ObservedArea:
+    """Cells of the ground-truth grid the depth camera saw (see the module docs).
+
+    Attributes
+    ----------
+    geometry : GridGeometry
+    band : (float, float)
+        The robot's height band, metres.
+    mask : (H, W) bool
+        True where observed.
+    """
+
+    geometry: GridGeometry
+    band: tuple[float, float]
+    mask: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.mask = np.zeros(self.geometry.shape, bool)
+
+    def add(self, points: np.ndarray, on_floor: np.ndarray) -> None:
+        """Mark the cells of depth hits ``points`` (N, 3) on the floor or within the band."""
+        z = points[:, 2]
+        use = on_floor | ((z >= self.band[0]) & (z <= self.band[1]))
+        cells = self.geometry.cell_of(points[use, :2])
+        cells = cells[self.geometry.inside(cells)]
+        self.mask[cells[:, 1], cells[:, 0]] = True

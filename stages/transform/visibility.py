@@ -1,0 +1,60 @@
+"""Which points each camera would see: frustum visibility for a cloud that has no observations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import sort_observations
+from ..progress import ProgressCallback, tracked
+
+
+def frustum_visibility(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray, *,
+                       fov_x_deg: float, fov_y_deg: float, min_range: float, max_range: float,
+                       progress: ProgressCallback | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Find the points each camera would see: inside its frustum and between ``min_range`` and ``max_range``.
+
+    Cameras look along their +z axis with x right and y down (ORB-SLAM, KITTI, TUM convention).
+    Occlusion is not modelled. Candidate points come from an Open3D KD-tree radius search.
+
+    Parameters
+    ----------
+    points : (P, 3) float
+        The cloud, any units.
+    positions : (F, 3) float
+        Camera centres, same units as ``points``.
+    rotations : (F, 3, 3) float
+        Camera→world rotations.
+    fov_x_deg, fov_y_deg : float
+        Full horizontal and vertical field of view, in degrees.
+    min_range, max_range : float
+        Distance limits from the camera centre, in the cloud's units.
+    progress : callable, optional
+        ``progress(done, total, description)``, told after each camera.
+
+    Returns
+    -------
+    obs_frame, obs_point : (E,) int32
+        Observation links, sorted by frame.
+    """
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points, np.float64)))
+    tree = o3d.geometry.KDTreeFlann(pcd)
+    tan_x = np.tan(np.radians(fov_x_deg) / 2)
+    tan_y = np.tan(np.radians(fov_y_deg) / 2)
+    frames, pts = [], []
+    for f in tracked(range(len(positions)), total=len(positions), description="frustum visibility",
+                     progress=progress):
+        _, idx, _ = tree.search_radius_vector_3d(positions[f], max_range)
+        idx = np.asarray(idx, dtype=np.int64)
+        if idx.size == 0:
+            continue
+        cam = (points[idx] - positions[f]) @ rotations[f]  # world → camera: R^T (p - c)
+        z = cam[:, 2]
+        seen = (z > 0) & (np.abs(cam[:, 0]) <= tan_x * z) & (np.abs(cam[:, 1]) <= tan_y * z)
+        seen &= np.einsum("ij,ij->i", cam, cam) >= min_range * min_range
+        frames.append(np.full(int(seen.sum()), f, np.int64))
+        pts.append(idx[seen])
+    if not frames:
+        return np.zeros(0, np.int32), np.zeros(0, np.int32)
+    return sort_observations(np.concatenate(frames), np.concatenate(pts))
