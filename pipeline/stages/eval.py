@@ -22,18 +22,22 @@ class CompareParams(StageParams):
                                      description="common cell size (default: the coarser of the two maps')")
     image_motion: Literal["euclidean", "affine"] = param("euclidean", description="ECC motion model (image)")
     estimate_scale: bool = param(True, description="similarity: estimate the scale (monocular maps)")
+    tolerance: int = param(1, unit="cells", ge=0, le=50,
+                           description="slack of precision/recall/f1_within: an obstacle found within this many "
+                                       "cells (Chebyshev) counts")
     metrics: OutputPath = param("compare.json", description="metrics JSON to write, relative to output_dir")
     overlay: OutputPath = param("compare.png", description="overlay PNG (agree / missed / extra / unknown)")
 
 
-@stage("eval.compare", version=1, params=CompareParams, inputs=("ternary", "reference"), outputs=("files",),
+@stage("eval.compare", version=2, params=CompareParams, inputs=("ternary", "reference"), outputs=("files",),
        sink=True, description="Score a map against a reference (completeness, accuracy, ratio correct, "
-                              "occupied P/R/F1/IoU, ADNN) after aligning them; JSON + overlay PNG")
+                              "occupied P/R/F1/IoU, ADNN, false free, P/R/F1 within k cells) after aligning "
+                              "them; JSON + overlay PNG")
 def run_compare(inputs: dict, params: CompareParams) -> dict:
     try:
         comparison = compare_maps(inputs["ternary"], inputs["reference"], align=params.align,
                                   resolution=params.resolution, image_motion=params.image_motion,
-                                  estimate_scale=params.estimate_scale)
+                                  estimate_scale=params.estimate_scale, tolerance=params.tolerance)
     except ValueError as exc:
         empty = "no known cells" in str(exc)
         raise ValueError(str(exc) if empty else f"param 'align' ({params.align}): {exc}") from None

@@ -1,8 +1,9 @@
 """Evaluation: compare a map with a reference, and score how navigable it is. Two maps are put on one
 lattice (:mod:`~stages.eval.resample`) in one frame (:mod:`~stages.eval.align`: matched trajectories or
 image alignment), scored (:mod:`~stages.eval.metrics`: completeness, accuracy, occupied P/R/F1/IoU,
-ADNN) and drawn (:mod:`~stages.eval.files`: metrics JSON + overlay PNG, and :func:`compare_map_files` on
-two map_server maps); :mod:`~stages.eval.navigability` plans between trajectory waypoints on a map.
+ADNN, the share of obstacles called free, P/R/F1 within k cells) and drawn (:mod:`~stages.eval.files`:
+metrics JSON + overlay PNG, and :func:`compare_map_files` on two map_server maps);
+:mod:`~stages.eval.navigability` plans between trajectory waypoints on a map.
 Maps on disk are read by :mod:`stages.io.map_reader`. Every transform is a 3 × 3 homogeneous matrix on
 map-plane points ``(x, y, 1)``; "map → reference" takes a point of the evaluated map into the
 reference's frame.
@@ -10,7 +11,7 @@ reference's frame.
 
 from .align import align_by_image, similarity_from_trajectories
 from .files import OVERLAY_COLOURS, compare_map_files, comparison_record, overlay_image, write_comparison
-from .metrics import REPORTED_METRICS, Comparison, compare_maps, map_metrics, metrics_report
+from .metrics import REPORTED_METRICS, Comparison, compare_maps, map_metrics, metrics_report, safety_metrics
 from .navigability import (
     BLOCKED_BGR,
     INFLATED_BGR,
@@ -32,6 +33,6 @@ __all__ = [
     "Comparison", "Navigability", "align_by_image", "compare_map_files", "compare_maps", "comparison_record",
     "inflate_obstacles", "known_bounds", "lattice_covering", "map_metrics", "metrics_report", "navigability",
     "navigability_image", "navigability_record", "overlay_image", "path_occupancy", "resample_cells",
-    "similarity_from_trajectories", "trajectory_cells", "transform_scale", "waypoint_indices",
+    "safety_metrics", "similarity_from_trajectories", "trajectory_cells", "transform_scale", "waypoint_indices",
     "write_comparison", "write_navigability",
 ]

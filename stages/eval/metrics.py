@@ -1,7 +1,8 @@
 """Map-quality metrics: score a ternary map against a reference once both lie on one lattice.
 
 :func:`map_metrics` computes completeness, accuracy, ratio of correct cells, occupied precision / recall /
-F1 / IoU and the symmetric ADNN of two maps on one lattice (``../shared/docs/reference.md`` §5);
+F1 / IoU and the symmetric ADNN of two maps on one lattice (``../shared/docs/reference.md`` §5), and
+:func:`safety_metrics` the share of obstacles called free and the occupied scores within ``k`` cells;
 :func:`compare_maps` aligns a map to its reference (:mod:`stages.eval.align`), resamples both onto one
 lattice (:mod:`stages.eval.resample`) and scores it.
 """
@@ -20,7 +21,8 @@ from .align import align_by_image, similarity_from_trajectories
 from .resample import _apply, known_bounds, lattice_covering, resample_cells, transform_scale
 
 #: the headline metrics: the runner's metrics table and ``cloudgrid compare`` print these
-REPORTED_METRICS = ("completeness", "accuracy", "ratio_correct", "precision", "recall", "f1", "iou", "adnn")
+REPORTED_METRICS = ("completeness", "accuracy", "ratio_correct", "precision", "recall", "f1", "iou", "adnn",
+                    "f1_within", "false_free")
 
 
 def _mean_distance(from_mask: np.ndarray, to_mask: np.ndarray, resolution: float) -> float:
@@ -35,7 +37,65 @@ def _ratio(a: float, b: float) -> float:
     return float(a / b) if b else math.nan
 
 
-def map_metrics(map_cells: np.ndarray, ref_cells: np.ndarray, resolution: float) -> dict:
+def _near(mask: np.ndarray, cells: int) -> np.ndarray:
+    """Cells within ``cells`` cells of ``mask`` (Chebyshev distance: a (2k+1)² square, ``cv2.dilate``)."""
+    if cells == 0:
+        return mask
+    kernel = np.ones((2 * cells + 1, 2 * cells + 1), np.uint8)
+    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
+
+
+def safety_metrics(map_cells: np.ndarray, ref_cells: np.ndarray, *, tolerance: int = 1) -> dict:
+    """The safety score and the occupied precision / recall / F1 within ``tolerance`` cells.
+
+    Parameters
+    ----------
+    map_cells, ref_cells : (H, W) int8
+        FREE / OCCUPIED / UNKNOWN, on the same cells.
+    tolerance : int
+        ``k``: an occupied cell counts as found when an occupied cell of the other map lies within ``k``
+        cells of it (Chebyshev distance: the ``(2k+1) × (2k+1)`` square around it). 0 gives the strict
+        precision and recall.
+
+    Returns
+    -------
+    dict
+        - ``false_free``: reference obstacle cells the map calls free / reference obstacle cells (the
+          share of obstacles a planner would drive into; unknown map cells do not count);
+        - ``precision_within``: occupied map cells the reference knows that lie within ``k`` cells of a
+          reference obstacle / occupied map cells the reference knows;
+        - ``recall_within``: reference obstacle cells within ``k`` cells of an occupied map cell /
+          reference obstacle cells;
+        - ``f1_within``: their harmonic mean; ``within_cells``: ``k``; ``false_free_cells``: the count.
+          Undefined ratios are NaN.
+
+    Examples
+    --------
+    >>> ref = np.array([[100, 0, 0], [100, 0, 0]], np.int8)
+    >>> m = safety_metrics(np.array([[0, 100, 0], [-1, 0, 0]], np.int8), ref, tolerance=1)
+    >>> m["false_free"], m["precision_within"], m["recall_within"]
+    (0.5, 1.0, 1.0)
+    """
+    if isinstance(tolerance, bool) or not isinstance(tolerance, int | np.integer) or tolerance < 0:
+        raise ValueError(f"tolerance must be a whole number of cells >= 0 (got {tolerance!r})")
+    if map_cells.shape != ref_cells.shape:
+        raise ValueError(f"the maps must be on one lattice (shapes {map_cells.shape} and {ref_cells.shape})")
+    map_occ, ref_occ = map_cells == OCCUPIED, ref_cells == OCCUPIED
+    n_ref_occ = int(ref_occ.sum())
+    false_free = int((ref_occ & (map_cells == FREE)).sum())
+    scored = map_occ & (ref_cells != UNKNOWN)
+    precision = _ratio(int((scored & _near(ref_occ, int(tolerance))).sum()), int(scored.sum()))
+    recall = _ratio(int((ref_occ & _near(map_occ, int(tolerance))).sum()), n_ref_occ)
+    if precision > 0 and recall > 0:  # False when either is NaN
+        f1 = 2 * precision * recall / (precision + recall)
+    else:  # as the strict F1: 0 when either map has an obstacle, NaN when neither has one
+        f1 = 0.0 if scored.any() or n_ref_occ else math.nan
+    return {"false_free": _ratio(false_free, n_ref_occ), "precision_within": precision,
+            "recall_within": recall, "f1_within": f1, "within_cells": int(tolerance),
+            "false_free_cells": false_free}
+
+
+def map_metrics(map_cells: np.ndarray, ref_cells: np.ndarray, resolution: float, *, tolerance: int = 1) -> dict:
     """Map-quality metrics of ``map_cells`` against ``ref_cells`` on one lattice (reference.md §5).
 
     The cells scored are those the reference knows (free or occupied): a reference that knows every
@@ -47,6 +107,8 @@ def map_metrics(map_cells: np.ndarray, ref_cells: np.ndarray, resolution: float)
         FREE / OCCUPIED / UNKNOWN, on the same cells.
     resolution : float
         Cell size, units per cell (distances are reported in these units: metres for metric maps).
+    tolerance : int
+        Cells of slack of the ``*_within`` scores (:func:`safety_metrics`).
 
     Returns
     -------
@@ -61,7 +123,9 @@ def map_metrics(map_cells: np.ndarray, ref_cells: np.ndarray, resolution: float)
         - ``adnn_map_to_ref`` (from each occupied map cell the reference knows to the nearest occupied
           reference cell), ``adnn_ref_to_map`` (the other way), and ``adnn``, their mean (units; the
           symmetric average distance to the nearest neighbour, via ``cv2.distanceTransform``);
-        - the cell counts behind them. Undefined ratios (a zero denominator) are NaN.
+        - the cell counts behind them. Undefined ratios (a zero denominator) are NaN;
+        - :func:`safety_metrics`: ``false_free`` and ``precision_within``, ``recall_within``,
+          ``f1_within`` (within ``tolerance`` cells).
 
     Examples
     --------
@@ -89,7 +153,8 @@ def map_metrics(map_cells: np.ndarray, ref_cells: np.ndarray, resolution: float)
             "ratio_correct": _ratio(n_same, n_ref), "precision": precision, "recall": recall, "f1": f1,
             "iou": _ratio(tp, tp + fp + fn), "adnn": (a + b) / 2, "adnn_map_to_ref": a, "adnn_ref_to_map": b,
             "ref_known_cells": n_ref, "map_known_cells": int(map_known.sum()), "both_known_cells": n_both,
-            "correct_cells": n_same, "true_positive": tp, "false_positive": fp, "false_negative": fn}
+            "correct_cells": n_same, "true_positive": tp, "false_positive": fp, "false_negative": fn,
+            **safety_metrics(map_cells, ref_cells, tolerance=tolerance)}
 
 
 @dataclass(frozen=True)
@@ -142,8 +207,8 @@ def _no_overlap(align: str, corners: np.ndarray, ref_lo: np.ndarray, ref_hi: np.
 
 def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
                  align: Literal["none", "similarity", "image"] = "none", resolution: float | None = None,
-                 image_motion: Literal["euclidean", "affine"] = "euclidean", estimate_scale: bool = True
-                 ) -> Comparison:
+                 image_motion: Literal["euclidean", "affine"] = "euclidean", estimate_scale: bool = True,
+                 tolerance: int = 1) -> Comparison:
     """Align ``map_grid`` to ``reference``, resample both onto one lattice and score the map.
 
     Parameters
@@ -161,6 +226,8 @@ def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
         ECC motion model (``align="image"``).
     estimate_scale : bool
         Estimate the scale (``align="similarity"``; False: a rigid transform).
+    tolerance : int
+        Cells of slack of the ``*_within`` occupied scores (:func:`safety_metrics`).
 
     Returns
     -------
@@ -190,7 +257,7 @@ def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
     overlap = int((map_known & (ref_cells != UNKNOWN)).sum())
     if overlap == 0:
         raise _no_overlap(align, corners, ref_lo, ref_hi)
-    metrics = map_metrics(map_cells, ref_cells, res)
+    metrics = map_metrics(map_cells, ref_cells, res, tolerance=tolerance)
     metrics["overlap"] = overlap / int(map_known.sum())
     return Comparison(lattice, map_cells, ref_cells, transform, metrics, alignment)
 
