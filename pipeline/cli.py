@@ -79,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_cmp.add_argument("--motion", choices=("euclidean", "affine"), default="euclidean",
                        help="ECC motion model for --align image")
     p_cmp.add_argument("--rigid", action="store_true", help="--align similarity without scale")
+    p_cmp.add_argument("--nav2", choices=("jazzy", "humble"), default="jazzy",
+                       help="read the maps as this Nav2 loads them (default jazzy: current Nav2; docs/nav2.md)")
     p_cmp.add_argument("-o", "--output-dir", default=".", help="where MAP_vs_REF.json/.png go (default: .)")
 
     p_demo = sub.add_parser("demo", help="run the embedded default on a generated scene")
@@ -127,7 +129,8 @@ def _compare(args: argparse.Namespace) -> int:
         raise ConfigError(f"--resolution must be > 0 (got {args.resolution})")
     comparison, metrics_path, overlay_path = compare_map_files(
         args.map, args.reference, output_dir=args.output_dir, align=args.align,
-        resolution=args.resolution, image_motion=args.motion, estimate_scale=not args.rigid)
+        resolution=args.resolution, image_motion=args.motion, estimate_scale=not args.rigid,
+        nav2=args.nav2)
     m = comparison.metrics
     print(f"cloudgrid: {args.map} vs {args.reference} (align {args.align}, "
           f"{comparison.geometry.resolution:g} per cell)")

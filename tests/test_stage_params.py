@@ -268,6 +268,9 @@ BAD_PARAMS = [
      ["less than or equal to 1000"]),
     ("slope-scope-invalid", "classify.slope", lines(f"scope: global  {M}"), "scope",
      ["'global'", "'map' or 'keyframe'"]),
+    ("slope-tolerance-negative", "classify.slope", lines(f"ground_tolerance: -0.1  {M}"), "ground_tolerance",
+     ["greater than or equal to 0"]),
+    ("slope-floor-nan", "classify.slope", lines(f"floor_height: .nan  {M}"), "floor_height", ["finite number"]),
     ("slope-unknown-key", "classify.slope", lines(f"normal_tresh_deg: 75.0  {M}"), None,
      ["unknown param 'normal_tresh_deg'", "(did you mean 'normal_thresh_deg'?)"]),
     # post.smooth

@@ -59,9 +59,15 @@ class SlopeParams(StageParams):
     max_nn: int = param(20, ge=3, le=1000, description="neighbours (hybrid: at most; knn: exactly)")
     scope: Literal["map", "keyframe"] = param(
         "map", description="normals on the whole map, or within each keyframe's visible points (mean angle)")
+    ground_tolerance: float | None = param(None, unit="units", ge=0, allow_inf_nan=False,
+                                           description="a horizontal point is ground only this close to the floor "
+                                                       "(a table top in the band stays an obstacle; None: any height)")
+    floor_height: float = param(0.0, unit="units", allow_inf_nan=False,
+                                description="map z of the floor for ground_tolerance (0: as transform.align_floor "
+                                            "leaves it)")
 
 
-@stage("classify.slope", version=1, params=SlopeParams, inputs=("cloud",), outputs=("cloud",),
+@stage("classify.slope", version=2, params=SlopeParams, inputs=("cloud",), outputs=("cloud",),
        description="Open3D normals (KD-tree); obstacle points on horizontal surfaces become ground")
 def run_slope(inputs: dict, params: SlopeParams) -> dict:
     cloud: PointMap = inputs["cloud"]
@@ -73,7 +79,11 @@ def run_slope(inputs: dict, params: SlopeParams) -> dict:
         with progress_callback() as progress:
             theta_sum, votes = per_frame_slope_angles(cloud, radius=radius, max_nn=params.max_nn, progress=progress)
         theta = mean_slope_angles(theta_sum, votes)
-    classes = slope_classes(theta, cloud.point_class, normal_thresh_deg=params.normal_thresh_deg)
+    classes = slope_classes(theta, cloud.point_class, normal_thresh_deg=params.normal_thresh_deg,
+                            heights=cloud.points[:, 2] - params.floor_height, ground_tolerance=params.ground_tolerance)
     report = class_counts(classes)
     report["to_ground"] = int(((classes == GROUND) & (cloud.point_class == OBSTACLE)).sum())
+    if params.ground_tolerance is not None:
+        kept = slope_classes(theta, cloud.point_class, normal_thresh_deg=params.normal_thresh_deg)
+        report["horizontal_kept_obstacle"] = int(((kept == GROUND) & (classes == OBSTACLE)).sum())
     return {"cloud": cloud.replace(point_class=classes), "report": report}

@@ -9,7 +9,7 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import model_validator
 
-from pipeline.params import ExtentParams, param
+from pipeline.params import ExtentParams, HeightBandParams, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
 from stages.grid import (
@@ -21,12 +21,43 @@ from stages.grid import (
     map_logodds,
     probability_from_logodds,
 )
+from stages.grid.band import band_limits, count_observations_band, map_logodds_band
 from stages.model import GridGeometry, LaserScans, PointMap, ProbabilityGrid
+
+# -- band free space (both stages) ---------------------------------------------------------------------
+
+
+class FreeSpaceParams(HeightBandParams):
+    """Where a ray of a 3D source clears: under its whole footprint, or only where it crosses the band."""
+
+    min_obstacle_height: float | None = param(None, unit="m", allow_inf_nan=False,
+                                              description="free_space band: bottom of the band a ray must cross to "
+                                                          "clear a cell (None with max: the obstacle points' z range)")
+    max_obstacle_height: float | None = param(None, unit="m", allow_inf_nan=False,
+                                              description="free_space band: top of the band")
+    floor_height: float | None = param(None, unit="m", allow_inf_nan=False,
+                                       description="free_space band: map z of the floor (default: the median z of "
+                                                   "the ground points; height_reference floor only)")
+    free_space: Literal["band", "footprint"] = param(
+        "footprint", description="band: a ray clears a cell only where its 3D segment passes through the height "
+                                 "band there (3D points only); footprint: every cell under the ray")
+
+
+def _band(cloud: PointMap, params: FreeSpaceParams) -> tuple[float, float, dict]:
+    """Map z of the band for ``free_space: band`` and its report."""
+    floor = params.floor_height
+    if params.height_reference == "map":
+        floor = 0.0
+    elif params.height_reference == "sensor":
+        floor = float(np.mean(cloud.frame_position[:, 2]))
+    z_lo, z_hi, report = band_limits(cloud, min_obstacle_height=params.min_obstacle_height,
+                                     max_obstacle_height=params.max_obstacle_height, floor_height=floor)
+    return z_lo, z_hi, {"free_space": "band", **report}
 
 # -- grid.counters -------------------------------------------------------------------------------------
 
 
-class CountersParams(ExtentParams):
+class CountersParams(ExtentParams, FreeSpaceParams):
     resolution: float = param(0.1, unit="units/cell", gt=0,
                               description="cell size (m per cell for metric maps; 1/scale_factor of the source)")
     local_counters: bool = param(True, description="at most one vote per cell per keyframe, occupied wins")
@@ -47,7 +78,7 @@ def _check_counters_cloud(cloud: PointMap) -> None:
         raise ValueError(f"frame {bad} (t={cloud.frame_time[bad]}) has a non-finite position")
 
 
-@stage("grid.counters", version=1, params=CountersParams, inputs=("cloud",), outputs=("counters",),
+@stage("grid.counters", version=2, params=CountersParams, inputs=("cloud",), outputs=("counters",),
        description="Bresenham ray casting of keyframe→point rays into visit/occupied counters")
 def run_counters(inputs: dict, params: CountersParams) -> dict:
     cloud: PointMap = inputs["cloud"]
@@ -60,9 +91,16 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
             raise ValueError(f"automatic extent gives {geometry.width}x{geometry.height} cells; "
                              "raise 'resolution' or use a fixed extent")
     with progress_callback() as progress:
-        counters, report = count_observations(cloud, geometry, local=params.local_counters,
-                                              ground_rays=params.ground_rays,
-                                              threads=params.threads or None, progress=progress)
+        if params.free_space == "band":
+            z_lo, z_hi, band_report = _band(cloud, params)
+            counters, report = count_observations_band(cloud, geometry, z_lo=z_lo, z_hi=z_hi,
+                                                       local=params.local_counters, ground_rays=params.ground_rays,
+                                                       threads=params.threads or None, progress=progress)
+            report = {**band_report, **report}
+        else:
+            counters, report = count_observations(cloud, geometry, local=params.local_counters,
+                                                  ground_rays=params.ground_rays,
+                                                  threads=params.threads or None, progress=progress)
     if report["rays"] == 0:
         raise ValueError("no observed point falls inside the grid extent "
                          f"(x[{geometry.origin_x:.3g}, ...], y[{geometry.origin_y:.3g}, ...])")
@@ -72,7 +110,7 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
 # -- grid.logodds --------------------------------------------------------------------------------------
 
 
-class LogOddsParams(ExtentParams):
+class LogOddsParams(ExtentParams, FreeSpaceParams):
     source: Literal["auto", "scans", "cloud"] = param(
         "auto", description="map the laser scans or the 3D points (auto: scans when a stage made them)")
     variant: Literal["ray", "beam"] = param("ray", description="ray: ray casting (fast); beam: the source system's "
@@ -146,7 +184,7 @@ def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridG
     return geometry
 
 
-@stage("grid.logodds", version=1, params=LogOddsParams, optional_inputs=("scans", "cloud"),
+@stage("grid.logodds", version=2, params=LogOddsParams, optional_inputs=("scans", "cloud"),
        needs_one_of=("scans", "cloud"),
        outputs=("probability",),
        description="Log-odds occupancy, inverse range sensor model, of laser scans or 3D points (one update per "
@@ -154,12 +192,19 @@ def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridG
 def run_logodds(inputs: dict, params: LogOddsParams) -> dict:
     which, source, frame_xy = _logodds_source(inputs, params)
     geometry = _logodds_grid(source, params)
+    model = {"l_occ": params.l_occ, "l_free": params.l_free, "l0": params.l0, "alpha": params.alpha,
+             "z_max": params.z_max, "clear_range": params.clear_range, "l_min": params.l_min, "l_max": params.l_max}
+    band_report: dict = {}
     with progress_callback() as progress:
-        logodds, observed, report = map_logodds(source, geometry, variant=params.variant, l_occ=params.l_occ,
-                                                l_free=params.l_free, l0=params.l0, alpha=params.alpha,
-                                                z_max=params.z_max, clear_range=params.clear_range,
-                                                l_min=params.l_min, l_max=params.l_max, progress=progress)
+        if params.free_space == "band" and which == "cloud":
+            z_lo, z_hi, band_report = _band(source, params)
+            logodds, observed, report = map_logodds_band(source, geometry, z_lo=z_lo, z_hi=z_hi, progress=progress,
+                                                         **model)
+        else:
+            logodds, observed, report = map_logodds(source, geometry, variant=params.variant, progress=progress,
+                                                    **model)
     if report["known_cells"] == 0:
         raise ValueError("no beam reached the grid (every return beyond z_max, or outside a fixed extent)")
     p_free = probability_from_logodds(logodds, observed)
-    return {"probability": ProbabilityGrid(geometry, p_free, frame_xy), "report": {"source": which, **report}}
+    return {"probability": ProbabilityGrid(geometry, p_free, frame_xy),
+            "report": {"source": which, **band_report, **report}}

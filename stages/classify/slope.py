@@ -60,11 +60,14 @@ def slope_angles(points: np.ndarray, *, up: tuple[float, float, float] = (0.0, 0
     return theta
 
 
-def slope_classes(theta: np.ndarray, classes: np.ndarray, *, normal_thresh_deg: float) -> np.ndarray:
-    """Turn obstacle points on horizontal surfaces into ground.
+def slope_classes(theta: np.ndarray, classes: np.ndarray, *, normal_thresh_deg: float,
+                  heights: np.ndarray | None = None, ground_tolerance: float | None = None) -> np.ndarray:
+    """Turn obstacle points on horizontal surfaces near the floor into ground.
 
     An obstacle point is horizontal when ``theta < 90° - normal_thresh_deg`` (the source system's
-    test); other classes, and points with a NaN angle, stay as they are.
+    test); other classes, and points with a NaN angle, stay as they are. With ``ground_tolerance``, a
+    horizontal point becomes ground only if its height above the floor is at most ``ground_tolerance``:
+    a table top inside the band stays an obstacle (a point above the band was already ignored).
 
     Parameters
     ----------
@@ -74,6 +77,10 @@ def slope_classes(theta: np.ndarray, classes: np.ndarray, *, normal_thresh_deg: 
         The points' classes.
     normal_thresh_deg : float
         Degrees; 75 makes anything within 15° of horizontal ground.
+    heights : (N,) float, optional
+        Heights above the floor (needed with ``ground_tolerance``).
+    ground_tolerance : float, optional
+        Highest height of a ground point (None: any height, the source system's rule).
 
     Returns
     -------
@@ -85,10 +92,17 @@ def slope_classes(theta: np.ndarray, classes: np.ndarray, *, normal_thresh_deg: 
     >>> slope_classes(np.array([5.0, 80.0, 5.0, np.nan]), np.array([0, 0, 2, 0], np.uint8),
     ...               normal_thresh_deg=75.0)
     array([1, 0, 2, 0], dtype=uint8)
+    >>> slope_classes(np.array([5.0, 5.0]), np.array([0, 0], np.uint8), normal_thresh_deg=75.0,
+    ...               heights=np.array([0.02, 0.75]), ground_tolerance=0.05)
+    array([1, 0], dtype=uint8)
     """
     out = classes.copy()
     with np.errstate(invalid="ignore"):
         horizontal = theta < 90.0 - normal_thresh_deg
+        if ground_tolerance is not None:
+            if heights is None or len(heights) != len(theta):
+                raise ValueError("ground_tolerance needs the points' heights above the floor")
+            horizontal &= heights <= ground_tolerance
     out[horizontal & (classes == OBSTACLE)] = GROUND
     return out
 

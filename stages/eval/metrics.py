@@ -18,7 +18,7 @@ import numpy as np
 
 from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
 from .align import align_by_image, similarity_from_trajectories
-from .resample import _apply, known_bounds, lattice_covering, resample_cells, transform_scale
+from .resample import _apply, axis_aligned, known_bounds, lattice_covering, resample_cells, transform_scale
 
 #: the headline metrics: the runner's metrics table and ``cloudgrid compare`` print these
 REPORTED_METRICS = ("completeness", "accuracy", "ratio_correct", "precision", "recall", "f1", "iou", "adnn",
@@ -239,6 +239,7 @@ def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
         An empty map or reference (no known cell), trajectories that cannot be matched, a failed image
         alignment, or maps that do not overlap once aligned (with ``align="none"``: not one frame).
     """
+    map_grid, reference = axis_aligned(map_grid), axis_aligned(reference)  # a rotated origin (yaw) applied
     for name, grid in (("the map", map_grid), ("the reference", reference)):
         if not (grid.cells != UNKNOWN).any():
             raise ValueError(f"{name} has no known cells (every cell is unknown): nothing to compare")
