@@ -1,16 +1,14 @@
-"""Depth → laser scan (depthimage_to_laserscan rows, height band) and the CARMEN log reader."""
+"""Depth → laser scan (depthimage_to_laserscan rows, height band). The CARMEN reader is in test_carmen.py."""
 
 from __future__ import annotations
 
-import gzip
 import math
 
 import numpy as np
 import pytest
 
 import pipeline
-from pipeline.errors import ConfigError, InputFileError
-from stages.io.carmen import carmen_angle_increment, read_carmen
+from pipeline.errors import ConfigError
 from stages.model import DepthFrames
 from stages.transform.depth_scan import depth_to_scans
 from stages.transform.scan import (
@@ -155,73 +153,3 @@ def test_depth_to_scan_params_are_checked():
     config["stages"][1]["params"] = {"min_obstacle_height": 0.1, "max_obstacle_height": 0.5}
     with pytest.raises(ConfigError, match="min_obstacle_height, max_obstacle_height only apply to method 'band'"):
         pipeline.load_config(config)
-
-
-# -- CARMEN -------------------------------------------------------------------------------------------
-
-LOG = """\
-# CARMEN Logfile
-# message formats defined: PARAM SYNC ODOM FLASER RLASER
-PARAM robot_front_laser_max 80.99 nohost 0
-ODOM 0.0 0.0 0.0 0 0 0 10.0 pippo 10.0
-FLASER 5 1.0 2.0 81.91 3.0 0.5 1.5 -2.0 0.25 1.5 -2.0 0.25 10.5 pippo 10.5
-NEFF 30.0 10.6 pippo 10.6
-FLASER 5 4.0 4.0 4.0 4.0 4.0 2.0 1.0 -1.0 2.0 1.0 -1.0 11.0 pippo 11.0
-"""
-
-
-def test_carmen_scans_poses_and_max_range(tmp_path):
-    path = tmp_path / "tiny.log"
-    path.write_text(LOG)
-    scans, report = read_carmen(path, max_range=80.0)
-    assert scans.n_scans == 2 and scans.n_beams == 5
-    assert scans.angle_min == -math.pi / 2 and scans.angle_increment == pytest.approx(math.pi / 4)  # -90° … +90°
-    assert scans.ranges[0].tolist()[:2] == [1.0, 2.0] and np.isposinf(scans.ranges[0, 2])
-    assert np.allclose(scans.sensor_position, [[1.5, -2.0, 0.0], [2.0, 1.0, 0.0]])
-    assert scans.scan_time.tolist() == [10.5, 11.0]
-    assert report["no_return"] == 1 and report["returns"] == 9
-    # beam 4 of scan 1 points at +90° from the heading -1 rad
-    end = scan_endpoints(scans)[1, 4]
-    assert np.allclose(end[:2], [2.0 + 4.0 * math.cos(-1 + math.pi / 2), 1.0 + 4.0 * math.sin(-1 + math.pi / 2)])
-    # the same log gzipped, with the max-range code found automatically (98 % of the largest reading)
-    gz = tmp_path / "tiny.log.gz"
-    gz.write_bytes(gzip.compress(LOG.encode()))
-    auto, auto_report = read_carmen(gz)
-    assert np.array_equal(auto.ranges, scans.ranges, equal_nan=True)
-    assert auto_report["max_range"] == pytest.approx(0.98 * 81.91, abs=1e-3)
-
-
-def test_carmen_beam_spacing_follows_the_beam_count():
-    assert carmen_angle_increment(180) == carmen_angle_increment(181) == pytest.approx(math.radians(1))
-    assert carmen_angle_increment(360) == carmen_angle_increment(361) == pytest.approx(math.radians(0.5))
-    assert carmen_angle_increment(91) == pytest.approx(math.radians(2))
-
-
-@pytest.mark.parametrize("line,message", [
-    ("FLASER 5 1.0 2.0 3.0 0.5 1.5 -2.0 0.25 1.5 -2.0 0.25 10.5 pippo 10.5", "FLASER 5 needs 5 ranges"),
-    ("FLASER 5 1.0 2.0 x3 3.0 0.5 1.5 -2.0 0.25 1.5 -2.0 0.25 10.5 pippo 10.5", "not a number: 'x3'"),
-    ("FLASER 5 1.0 2.0 3.0 3.0 0.5 1.5 -2.0 0.25 1.5", "found 9 numbers after the count"),
-    ("FLASER 5 1.0 2.0 3.0 3.0 0.5 1.5 nan 0.25 1.5 -2.0 0.25 10.5 pippo 10.5", "pose x y theta is not finite"),
-    ("FLASER 5 1.0 2.0 3.0 3.0 -0.5 1.5 -2.0 0.25 1.5 -2.0 0.25 10.5 pippo 10.5", "negative range"),
-    ("FLASER 2.5 1.0 2.0 3.0 3.0 0.5 1.5 -2.0 0.25 1.5 -2.0 0.25 10.5 pippo 10.5", "beam count must be a positive"),
-    ("FLASER 6 1.0 2.0 3.0 3.0 0.5 0.5 1.5 -2.0 0.25 1.5 -2.0 0.25 10.5 pippo 10.5", "has 6 beams here but 5"),
-    ("FLASER 5 1.0 2.0 3.0 3.0 0.5 1.5 -2.0 0.25 1.5 -2.0 0.25 1e5e 10.5 pippo 10.5", "not a number: '1e5e'"),
-])
-def test_malformed_carmen_lines_give_file_and_line(tmp_path, line, message):
-    path = tmp_path / "bad.log"
-    lines = LOG.splitlines()
-    lines.insert(5, line)  # becomes line 6, after a good FLASER line 5
-    path.write_text("\n".join(lines) + "\n")
-    with pytest.raises(InputFileError) as err:
-        read_carmen(path)
-    assert str(err.value).startswith(f"{path}:6: "), str(err.value)
-    assert message in str(err.value)
-
-
-def test_carmen_without_laser_lines_names_the_file(tmp_path):
-    path = tmp_path / "odom.log"
-    path.write_text("ODOM 0 0 0 0 0 0 1.0 host 1.0\n")
-    with pytest.raises(InputFileError, match=rf"^{path}: no FLASER lines"):
-        read_carmen(path)
-    with pytest.raises(InputFileError, match=rf"^{path}: no RLASER lines"):
-        read_carmen(path, laser="RLASER")

@@ -1,4 +1,4 @@
-"""``load.carmen``: the FLASER / RLASER scans of a CARMEN log with their poses.
+"""``load.carmen``: the FLASER / RLASER or ROBOTLASER1 / ROBOTLASER2 scans of a CARMEN log with their poses.
 
 The reader is :func:`stages.io.carmen.read_carmen`.
 """
@@ -16,11 +16,14 @@ from stages.io.carmen import read_carmen
 
 
 class CarmenParams(StageParams):
-    path: InputPath = param(description="CARMEN log (.log or .log.gz)")
-    laser: Literal["FLASER", "RLASER"] = param("FLASER", description="front or rear laser")
+    path: InputPath = param(description="CARMEN log (.log, .clf; plain, .gz or .bz2)")
+    laser: Literal["FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2"] = param(
+        "FLASER", description="which laser records: FLASER / RLASER (front / rear), ROBOTLASER1 / ROBOTLASER2 (the "
+                              "newer record with its own beam geometry)")
     max_range: float | None = param(None, unit="m", gt=0,
-                                    description="readings >= this are no returns (default: 98 % of the largest "
-                                                "reading, the sensor's max-range code)")
+                                    description="readings >= this are no returns (default: ROBOTLASER: each record's "
+                                                "maximum_range; FLASER/RLASER: 98 % of the largest reading, the "
+                                                "sensor's max-range code)")
     stride: int = param(1, ge=1, le=100000, description="use every n-th scan")
     rear_yaw_offset: float = param(0.0, unit="rad", description="RLASER: added to theta (0: the line holds the "
                                                                 "rear laser's own pose)")
@@ -33,7 +36,8 @@ class CarmenParams(StageParams):
 
 
 @stage("load.carmen", version=1, params=CarmenParams, outputs=("scans",),
-       description="CARMEN log FLASER/RLASER scans (plain or gzip) with their poses; max-range = no return")
+       description="CARMEN log FLASER/RLASER/ROBOTLASER1 scans (plain, gzip or bzip2) with their poses; "
+                   "max-range = no return")
 def run_carmen(inputs: dict, params: CarmenParams) -> dict:
     start = time.perf_counter()
     scans, report = read_carmen(params.path, laser=params.laser, max_range=params.max_range, stride=params.stride,
