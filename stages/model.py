@@ -153,6 +153,11 @@ class GridGeometry:
         Cell size, in map units per cell (metres per cell for metric maps).
     width, height : int
         Number of cells along x and along y.
+    yaw : float
+        Rotation of the lattice about ``(origin_x, origin_y)``, radians counter-clockwise: a map_server
+        YAML's ``origin[2]``, kept as metadata as Nav2 keeps it. The methods below work in the
+        lattice's own (unrotated) frame; ``eval.compare`` applies the yaw. 0 for every grid cloudgrid
+        builds.
     """
 
     origin_x: float
@@ -160,6 +165,7 @@ class GridGeometry:
     resolution: float
     width: int
     height: int
+    yaw: float = 0.0
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -1,5 +1,10 @@
 """Independent Python re-implementation of how Nav2's map_server loads a map (the test judge).
 
+Two Nav2 versions: ``load_map(path, version="jazzy")`` (the default) follows the loader of jazzy,
+kilted and rolling (Nav2 PR #5071, ``map_io.cpp`` at rolling commit ``a3a97043``: GraphicsMagick grey,
+Eigen float32 masks), ``version="humble"`` the humble loader described below. The jazzy rules are in
+:func:`_jazzy_cells`' docstring.
+
 Our tests use this module to decide whether an exported PGM/PNG + YAML pair "loads in Nav2's
 semantics". It is our own code, written from a reading of the upstream C++; nothing here is copied.
 
@@ -87,7 +92,9 @@ import cv2
 import numpy as np
 import yaml
 
-__all__ = ["LoadedMap", "load_map", "load_map_yaml"]
+__all__ = ["VERSIONS", "LoadedMap", "load_map", "load_map_yaml"]
+
+VERSIONS = ("jazzy", "humble")
 
 MAX_RGB = 65535  # GraphicsMagick Q16 MaxRGB; OpaqueOpacity == 0, TransparentOpacity == MaxRGB
 OCC_GRID_FREE = 0
@@ -404,14 +411,78 @@ def _round_half_away(x: np.ndarray) -> np.ndarray:
     return t + np.where(np.abs(x - t) >= 0.5, np.sign(x), 0.0)
 
 
-def load_map(yaml_path) -> LoadedMap:
-    """Load a map the way ``map_io.cpp::loadMapFromYaml`` (loadMapYaml + loadMapFromFile) does."""
+# --------------------------------------------------------------------------------------------
+# jazzy and later: GraphicsMagick grey (Rec. 601 luma tables), Eigen float32 masks
+# --------------------------------------------------------------------------------------------
+
+_LUMA_R = np.float32(0.299) * np.arange(MAX_RGB + 1, dtype=np.float32)  # xform.x[i].x of GM's RGBTransformImage
+_LUMA_G = np.float32(0.587) * np.arange(MAX_RGB + 1, dtype=np.float32)
+_LUMA_B = np.float32(0.114) * np.arange(MAX_RGB + 1, dtype=np.float32)
+
+
+def _gm_gray_char(rgb: np.ndarray) -> np.ndarray:
+    """``gray.type(GrayscaleType)`` then ``write(..., "I", CharPixel)``: 8-bit grey per pixel.
+
+    GRAYColorspace in GraphicsMagick Q16: ``y = x[R] + y[G] + z[B]`` summed in float from float32 tables,
+    then ``floor(y + 0.5)`` clamped to MaxMap; the intensity of a grey pixel is itself; CharPixel export is
+    ``ScaleQuantumToChar(q) = q / 257`` (integer division).
+    """
+    idx = rgb.astype(np.int64)
+    total = (_LUMA_R[idx[:, :, 0]] + _LUMA_G[idx[:, :, 1]]) + _LUMA_B[idx[:, :, 2]]  # float32 sums
+    quantum = np.minimum(np.floor(total.astype(np.float64) + 0.5), MAX_RGB).astype(np.int64)
+    return quantum // 257
+
+
+def _jazzy_cells(rgb, alpha, mode, negate, free_t, occ_t) -> np.ndarray:
+    """The jazzy ``loadMapFromFile``, top row first.
+
+    * grey8 from :func:`_gm_gray_char`; raw mode: ``grey8`` cast to int8, kept where 0..100, else -1
+      (alpha and negate ignored);
+    * trinary / scale: ``normalized = float(grey8) / 255.0f`` (float32), ``1.0f - normalized`` unless
+      negate; thresholds are converted to float (Eigen's scalar comparison); cells start unknown, then
+      ``normalized >= occupied`` -> 100, then ``normalized <= free`` -> 0 (free applied last wins);
+    * scale: where ``free < normalized < occupied``,
+      ``round(((normalized - free) / float(occupied - free)) * 100.0f)`` (round half away from zero);
+    * with a matte, every pixel whose 8-bit alpha ``(MaxRGB - opacity) / 257`` is < 255 becomes -1.
+    """
+    grey8 = _gm_gray_char(rgb)
+    if mode == "raw":
+        as_int8 = grey8.astype(np.uint8).astype(np.int8).astype(np.int64)  # uint8 -> int8 wraps
+        return np.where((as_int8 >= 0) & (as_int8 <= 100), as_int8, -1)
+    normalized = grey8.astype(np.float32) / np.float32(255.0)
+    if not negate:
+        normalized = np.float32(1.0) - normalized
+    f_free, f_occ = np.float32(free_t), np.float32(occ_t)
+    cells = np.full(grey8.shape, OCC_GRID_UNKNOWN, np.int64)
+    cells = np.where(normalized >= f_occ, OCC_GRID_OCCUPIED, cells)
+    cells = np.where(normalized <= f_free, OCC_GRID_FREE, cells)
+    if mode == "scale":
+        in_between = (normalized > f_free) & (normalized < f_occ)
+        if in_between.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scaled = ((normalized - f_free) / np.float32(occ_t - free_t)) * np.float32(100.0)
+            rounded = np.where(scaled >= 0, np.floor(scaled.astype(np.float64) + 0.5),
+                               np.ceil(scaled.astype(np.float64) - 0.5))
+            cells = np.where(in_between, rounded, cells).astype(np.int64)
+    if alpha is not None:
+        alpha8 = (MAX_RGB - (MAX_RGB - alpha.astype(np.int64))) // 257
+        cells = np.where(alpha8 < 255, OCC_GRID_UNKNOWN, cells)
+    return cells
+
+
+def load_map(yaml_path, version: str = "jazzy") -> LoadedMap:
+    """Load a map the way ``map_io.cpp::loadMapFromYaml`` (loadMapYaml + loadMapFromFile) of ``version`` does."""
+    if version not in VERSIONS:
+        raise ValueError(f"unknown Nav2 version {version!r} (expected one of {VERSIONS})")
     p = load_map_yaml(yaml_path)
     mode, negate = p["mode"], p["negate"]
     free_t, occ_t = p["free_thresh"], p["occupied_thresh"]
 
     rgb, alpha = _read_quantums(p["image"])
     height, width = rgb.shape[:2]
+    if version == "jazzy":
+        cells = _jazzy_cells(rgb, alpha, mode, negate, free_t, occ_t)
+        return _loaded(p, cells, width, height)
 
     total = rgb[:, :, 0] + rgb[:, :, 1] + rgb[:, :, 2]
     n_channels = 3.0
@@ -446,8 +517,14 @@ def load_map(yaml_path) -> LoadedMap:
         in_range = (OCC_GRID_FREE <= pct) & (pct <= OCC_GRID_OCCUPIED)
         cells = np.where(in_range, pct, OCC_GRID_UNKNOWN).astype(np.int64)
 
+    return _loaded(p, cells, width, height)
+
+
+def _loaded(p: dict, cells: np.ndarray, width: int, height: int) -> LoadedMap:
     # data[w * (h - y - 1) + x] = cell(x, y): flip rows so that row 0 is the bottom image row.
     data = np.ascontiguousarray(cells[::-1].astype(np.int8))
+    mode, negate = p["mode"], p["negate"]
+    free_t, occ_t = p["free_thresh"], p["occupied_thresh"]
     ox, oy, oyaw = p["origin"]
     return LoadedMap(
         data=data,
@@ -460,3 +537,23 @@ def load_map(yaml_path) -> LoadedMap:
         occupied_thresh=occ_t,
         free_thresh=free_t,
     )
+
+
+# --------------------------------------------------------------------------------------------
+# what Nav2's static costmap layer makes of a value (StaticLayer::interpretValue, trinary_costmap)
+# --------------------------------------------------------------------------------------------
+
+UNKNOWN, FREE, INSCRIBED, LETHAL = "unknown", "free", "inscribed", "lethal"
+
+
+def static_layer_class(data: np.ndarray, version: str = "jazzy") -> np.ndarray:
+    """Per value: ``unknown`` (-1, unknown_cost_value), ``lethal`` (>= lethal_cost_threshold 100),
+    ``inscribed`` (== inscribed_obstacle_cost_value 99; rolling's static layer, tested before lethal;
+    humble has no such value) or ``free`` (trinary_costmap: everything else)."""
+    data = np.asarray(data).astype(np.int64)
+    out = np.full(data.shape, FREE, dtype=object)
+    out[data >= 100] = LETHAL
+    if version == "jazzy":
+        out[data == 99] = INSCRIBED
+    out[data == -1] = UNKNOWN
+    return out

@@ -195,7 +195,12 @@ def test_reader_honours_a_rotated_origin(tmp_path: Path) -> None:
     text = (tmp_path / "r.yaml").read_text().replace("origin: [0.0, 0.0, 0.0]",
                                                      "origin: [0.0, 0.0, 1.5707963267948966]")
     (tmp_path / "r.yaml").write_text(text)
-    loaded = read_map_server(tmp_path / "r.yaml")
+    kept = read_map_server(tmp_path / "r.yaml")  # as Nav2: same size and cells, the yaw as metadata (issue 15)
+    assert (kept.geometry.width, kept.geometry.height, kept.geometry.yaw) == (20, 10, 1.5707963267948966)
+    assert np.array_equal(kept.cells, c)
+    from stages.eval.resample import axis_aligned  # what eval.compare applies
+
+    loaded = axis_aligned(kept)
     g = loaded.geometry
     assert (g.width, g.height) == (10, 20)  # a quarter turn about the origin: x ↦ y
     iy, ix = np.nonzero(loaded.cells == OCCUPIED)

@@ -1,4 +1,4 @@
-"""Tests for the Nav2 map_io re-implementation in ``tests/nav2_map_io.py`` (our load judge)."""
+"""Tests for the Nav2 map_io re-implementation in ``tests/nav2_map_io.py`` (our load judge), both versions."""
 
 from __future__ import annotations
 
@@ -96,13 +96,13 @@ def test_pitfall_unknown_205_loads_as_free_with_free_thresh_025(tmp_path):
     assert nav2.load_map(write_yaml(tmp_path, free="0.196")).data.tolist() == [[-1, -1]]
 
 
-def test_trinary_comparisons_are_strict(tmp_path):
+def test_trinary_comparisons_are_strict_humble(tmp_path):
     # 255 -> shade exactly 1.0 -> occ exactly 0.0; 0 -> occ exactly 1.0.
     write_pgm(tmp_path / "map.pgm", [[255, 0]])
     # occ == free_thresh (0.0) is NOT free; occ == occupied_thresh (1.0) is NOT occupied.
-    m = nav2.load_map(write_yaml(tmp_path, free="0.0", occupied="1.0"))
+    m = nav2.load_map(write_yaml(tmp_path, free="0.0", occupied="1.0"), "humble")
     assert m.data.tolist() == [[-1, -1]]
-    m = nav2.load_map(write_yaml(tmp_path, free="0.001", occupied="0.999"))
+    m = nav2.load_map(write_yaml(tmp_path, free="0.001", occupied="0.999"), "humble")
     assert m.data.tolist() == [[0, 100]]
 
 
@@ -117,19 +117,19 @@ def test_negate_flips_meaning(tmp_path):
     assert nav2.load_map(write_yaml(tmp_path, negate="true")).data.tolist() == [[0, 100, 100]]
 
 
-def test_trinary_averages_alpha_as_fourth_channel(tmp_path):
+def test_trinary_averages_alpha_as_fourth_channel_humble(tmp_path):
     # opaque grey 205: (3*205 + 255) / 4 / 255 = 0.853 -> occ 0.147 < 0.196 -> FREE (grey PGM: unknown);
     # transparent white: (3*255 + 0) / 4 / 255 = 0.75 -> occ 0.25 -> unknown;
     # opaque black: (0 + 255) / 4 / 255 = 0.25 -> occ 0.75 -> occupied.
     write_rgba_png(tmp_path / "map.png", [[(205, 205, 205, 255), (255, 255, 255, 0), (0, 0, 0, 255)]])
-    m = nav2.load_map(write_yaml(tmp_path, image="map.png"))
+    m = nav2.load_map(write_yaml(tmp_path, image="map.png"), "humble")
     assert m.data.tolist() == [[0, -1, 100]]
 
 
 # ------------------------------------------------------------------------------ scale / raw
 
 
-def test_scale_mode_linear_value_and_alpha(tmp_path):
+def test_scale_mode_linear_value_and_alpha_humble(tmp_path):
     write_rgba_png(
         tmp_path / "map.png",
         [
@@ -137,7 +137,7 @@ def test_scale_mode_linear_value_and_alpha(tmp_path):
             [(0, 0, 0, 255), (254, 254, 254, 255), (255, 255, 255, 0), (64, 64, 64, 255)],
         ],
     )
-    m = nav2.load_map(write_yaml(tmp_path, image="map.png", mode="scale", free="0.25", occupied="0.65"))
+    m = nav2.load_map(write_yaml(tmp_path, image="map.png", mode="scale", free="0.25", occupied="0.65"), "humble")
     assert m.mode == "scale"
     # 120: occ = 1 - 120/255 = 0.52941; (0.52941 - 0.25) / 0.4 * 100 = 69.85 -> rint 70 (truncation: 69)
     # 140: occ = 0.45098 -> 50.245 -> 50; any alpha != 255 -> unknown, whatever the colour.
@@ -145,9 +145,9 @@ def test_scale_mode_linear_value_and_alpha(tmp_path):
     assert m.data.tolist() == [[100, 0, -1, 100], [70, 50, -1, -1]]
 
 
-def test_scale_mode_grey_pgm_has_no_alpha_so_all_opaque(tmp_path):
+def test_scale_mode_grey_pgm_has_no_alpha_so_all_opaque_humble(tmp_path):
     write_pgm(tmp_path / "map.pgm", [[205, 128]])
-    m = nav2.load_map(write_yaml(tmp_path, mode="Scale", free="0.1", occupied="0.9"))
+    m = nav2.load_map(write_yaml(tmp_path, mode="Scale", free="0.1", occupied="0.9"), "humble")
     # 205 -> occ 0.19608 -> (0.09608 / 0.8) * 100 = 12.01 -> 12; 128 -> occ 0.49804 -> 49.75 -> 50
     assert m.data.tolist() == [[12, 50]]
 
@@ -257,3 +257,43 @@ def test_unsupported_pgm_maxval_fails_closed(tmp_path):
     (tmp_path / "map.pgm").write_bytes(b"P5\n2 1\n100\n" + bytes([50, 100]))
     with pytest.raises(ValueError, match="maxval"):
         nav2.load_map(write_yaml(tmp_path))
+
+
+# ------------------------------------------------------------------------------ jazzy (current Nav2)
+
+
+def test_jazzy_comparisons_are_inclusive_and_free_wins(tmp_path):
+    write_pgm(tmp_path / "map.pgm", [[255, 0, 128]])
+    # occ 0.0 <= free 0.0 -> free; occ 1.0 >= occupied 1.0 -> occupied (humble: both unknown)
+    assert nav2.load_map(write_yaml(tmp_path, free="0.0", occupied="1.0")).data.tolist() == [[0, 100, -1]]
+    # overlapping thresholds 0.9 / 0.1: grey 128 (occ 0.498) is both, and free is applied last
+    assert nav2.load_map(write_yaml(tmp_path, free="0.9", occupied="0.1")).data.tolist() == [[0, 100, 0]]
+    assert nav2.load_map(write_yaml(tmp_path, free="0.9", occupied="0.1"), "humble").data.tolist() == [[0, 100, 100]]
+
+
+def test_jazzy_alpha_below_255_is_unknown_in_trinary_too(tmp_path):
+    write_rgba_png(tmp_path / "map.png", [[(0, 0, 0, 0), (0, 0, 0, 254), (0, 0, 0, 255), (254, 254, 254, 255)]])
+    assert nav2.load_map(write_yaml(tmp_path, image="map.png")).data.tolist() == [[-1, -1, 100, 0]]
+
+
+def test_jazzy_grey_is_graphicsmagick_luma_truncated():
+    # pure green: 0.587f * 65535 = 38469.05 -> 38469 // 257 = 149 (OpenCV's BGR2GRAY would give 150)
+    rgb = np.array([[[0, 255 * 257, 0], [255 * 257] * 3, [205 * 257] * 3]], np.float64)
+    assert nav2._gm_gray_char(rgb).tolist() == [[149, 255, 205]]
+    grey = np.arange(65536, dtype=np.float64)[None, :, None].repeat(3, axis=2)
+    assert (nav2._gm_gray_char(grey) == np.arange(65536) // 257).all()  # grey stays grey, 16 -> 8 bits
+
+
+def test_jazzy_scale_is_float32_and_rounds_half_away(tmp_path):
+    write_pgm(tmp_path / "map.pgm", [[153, 205, 128]])
+    m = nav2.load_map(write_yaml(tmp_path, mode="scale", free="0.25", occupied="0.65"))
+    # 153: occ 0.4 -> (0.15 / 0.4) * 100 = 37.4999 in float32 -> 37 (humble's float64 rint: 38)
+    assert m.data.tolist() == [[37, 0, 62]]
+    assert nav2.load_map(write_yaml(tmp_path, mode="scale", free="0.25", occupied="0.65"),
+                         "humble").data.tolist()[0][0] == 38
+
+
+def test_static_layer_classes():
+    data = np.array([-1, 0, 50, 98, 99, 100])
+    assert nav2.static_layer_class(data).tolist() == ["unknown", "free", "free", "free", "inscribed", "lethal"]
+    assert nav2.static_layer_class(data, "humble").tolist()[4] == "free"

@@ -12,31 +12,38 @@ from pydantic import model_validator
 
 from pipeline.params import OutputPath, StageParams, param
 from pipeline.registry import stage
-from stages.io.map_writer import check_trinary_thresholds, write_map_npz, write_map_server
+from stages.io.map_thresholds import check_scale_thresholds, check_trinary_thresholds, saver_thresholds
+from stages.io.map_writer import write_map_npz, write_map_server
 from stages.io.png import preview_image, write_png
 from stages.model import CounterGrid, FileSet, TernaryGrid
 
 
 class MapServerParams(StageParams):
     path: OutputPath = param("map.yaml", description="YAML to write; the image goes beside it (.pgm, or .png "
-                                                     "in scale mode). Relative to output_dir")
-    mode: Literal["trinary", "scale"] = param("trinary", description="map_server mode")
+                                                     "in scale mode). Relative to output_dir; a missing folder "
+                                                     "is created")
+    mode: Literal["trinary", "scale", "raw"] = param("trinary", description="map_server mode (scale: the inverse "
+                                                                            "of Nav2's scaling, every cell keeps its "
+                                                                            "class; raw: the values)")
     negate: bool = param(False, description="write inverted greys (map_server negate: 1)")
-    occupied_thresh: float = param(0.65, ge=0, le=1, description="occupancy above which map_server marks occupied")
-    free_thresh: float = param(0.196, ge=0, le=1, description="occupancy below which map_server marks free "
-                                                              "(<= 0.196 keeps unknown 205 unknown)")
+    occupied_thresh: float = param(0.65, ge=0, le=1, description="occupancy from which Nav2 marks occupied "
+                                                                 "(0: Nav2's saver default 0.65)")
+    free_thresh: float = param(0.196, ge=0, le=1, description="occupancy up to which Nav2 marks free (0: Nav2's "
+                                                              "saver default, 0.196 trinary / 0.25 scale; "
+                                                              "trinary needs 0.004..0.196 so that unknown 205 "
+                                                              "stays unknown)")
 
     @model_validator(mode="after")
     def _thresholds(self) -> MapServerParams:
+        free, occupied = saver_thresholds(self.mode, self.free_thresh, self.occupied_thresh)
         if self.mode == "trinary":
-            check_trinary_thresholds(self.free_thresh, self.occupied_thresh)
-        elif self.free_thresh >= self.occupied_thresh:
-            raise ValueError(f"'free_thresh' ({self.free_thresh}) must be < 'occupied_thresh' "
-                             f"({self.occupied_thresh})")
+            check_trinary_thresholds(free, occupied)
+        else:
+            check_scale_thresholds(free, occupied)
         return self
 
 
-@stage("export.map_server", version=1, params=MapServerParams, inputs=("ternary",), outputs=("files",),
+@stage("export.map_server", version=2, params=MapServerParams, inputs=("ternary",), outputs=("files",),
        sink=True, description="ROS map_server / Nav2 PGM + YAML (origin = lower-left pixel, rows flipped)")
 def run_map_server(inputs: dict, params: MapServerParams) -> dict:
     ternary: TernaryGrid = inputs["ternary"]

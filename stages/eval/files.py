@@ -139,7 +139,7 @@ def write_comparison(comparison: Comparison, metrics_path: str | Path, overlay_p
 def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, output_dir: str | Path = ".",
                       align: Literal["none", "similarity", "image"] = "none", resolution: float | None = None,
                       image_motion: Literal["euclidean", "affine"] = "euclidean",
-                      estimate_scale: bool = True) -> tuple[Comparison, Path, Path]:
+                      estimate_scale: bool = True, nav2: str = "jazzy") -> tuple[Comparison, Path, Path]:
     """``cloudgrid compare``: read two map_server maps, compare them, write ``<map>_vs_<ref>.{json,png}``.
 
     With ``align="similarity"`` each map's trajectory is read from the NPZ beside its YAML
@@ -153,6 +153,8 @@ def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, output_dir:
         Where the JSON and the PNG are written.
     align, resolution, image_motion, estimate_scale
         As :func:`~stages.eval.metrics.compare_maps`.
+    nav2 : {"jazzy", "humble"}
+        The Nav2 loader the maps are read with (:func:`stages.io.map_reader.read_map_server`).
 
     Returns
     -------
@@ -171,7 +173,7 @@ def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, output_dir:
     grids = []
     for path in (map_yaml, ref_yaml):
         xy = read_map_trajectory(path) if align == "similarity" else None
-        grid = read_map_server(path, frame_xy=xy)
+        grid = read_map_server(path, frame_xy=xy, nav2=nav2)
         if not (grid.cells != UNKNOWN).any():
             raise InputFileError(path, "the map has no known cells (every cell is unknown): nothing to compare")
         if align == "similarity" and xy is None:

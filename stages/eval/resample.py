@@ -11,7 +11,7 @@ import math
 import cv2
 import numpy as np
 
-from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry
+from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
 
 #: the most cells a common evaluation lattice may have
 MAX_EVAL_CELLS = 60_000_000
@@ -166,3 +166,33 @@ def _merge_down(out: np.ndarray, rank: np.ndarray, geometry: GridGeometry, targe
         keep = target.inside(tc)
         tx, ty = tc[keep, 0], tc[keep, 1]
         out[ty, tx] = np.maximum(out[ty, tx], value)
+
+
+def axis_aligned(grid: TernaryGrid) -> TernaryGrid:
+    """A map whose lattice is rotated (``geometry.yaw`` != 0) resampled onto the axis-aligned lattice covering it.
+
+    The lattice turns by ``yaw`` about its origin (a map_server YAML's ``origin[2]``, which Nav2 keeps as
+    the map's orientation). A map with yaw 0 is returned as it is.
+
+    Parameters
+    ----------
+    grid : TernaryGrid
+
+    Returns
+    -------
+    TernaryGrid
+        On an axis-aligned lattice anchored at the origin; ``p_free`` is 1 / 0 / NaN by class.
+    """
+    import dataclasses
+
+    g = grid.geometry
+    if abs(g.yaw) <= 1e-12:
+        return grid
+    ox, oy, c, s = g.origin_x, g.origin_y, math.cos(g.yaw), math.sin(g.yaw)
+    rotate = np.array([[c, -s, ox - (c * ox - s * oy)], [s, c, oy - (s * ox + c * oy)], [0, 0, 1.0]])
+    w, h = g.width * g.resolution, g.height * g.resolution
+    corners = _apply(rotate, np.array([[ox, oy], [ox + w, oy], [ox, oy + h], [ox + w, oy + h]]))
+    target = lattice_covering(corners.min(axis=0), corners.max(axis=0), g.resolution, anchor=(ox, oy))
+    cells = resample_cells(grid.cells, dataclasses.replace(g, yaw=0.0), target, transform=rotate)
+    p_free = np.where(cells == UNKNOWN, np.nan, np.where(cells == OCCUPIED, 0.0, 1.0)).astype(np.float32)
+    return dataclasses.replace(grid, geometry=target, cells=cells, p_free=p_free)

@@ -1,108 +1,49 @@
-"""Read a ROS map_server / Nav2 map (a YAML and the image it names) exactly as Nav2 loads it.
+"""Read a ROS map_server / Nav2 map (a YAML and the image it names) as Nav2 (jazzy and later, or humble) loads it.
 
 The YAML is checked as ``loadMapYaml`` checks it (:func:`~stages.io.map_yaml.read_map_yaml`), the pixels
-become occupancy as in ``loadMapFromFile`` (:func:`map_server_occupancy`), both in ``nav2_map_server/src/map_io.cpp``;
+become occupancy as in ``loadMapFromFile`` (:func:`~stages.io.map_pixels.map_server_occupancy`), both in
+``nav2_map_server/src/map_io.cpp``;
 :func:`read_map_server` puts them together into a :class:`~stages.model.TernaryGrid`.
 :func:`read_map_trajectory` reads the trajectory that ``export.npz`` stores beside a map.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputFileError
-from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
+from ..model import GridGeometry, TernaryGrid
+from .map_pixels import NAV2_VERSIONS, check_nav2_version, map_server_occupancy, occupancy_classes
 from .map_yaml import MAP_MODES, read_map_yaml
 
-
-def _rgb_alpha(image: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """Scale the samples to [0, 1]: ``(H, W, 3)`` colour (grey repeated) and ``(H, W)`` alpha or None."""
-    if image.dtype == np.uint8:
-        q = image.astype(np.float64) / 255.0
-    elif image.dtype == np.uint16:
-        q = image.astype(np.float64) / 65535.0
-    else:
-        raise ValueError(f"unsupported image sample type {image.dtype} (expected 8 or 16 bit)")
-    if q.ndim == 2:
-        q = q[:, :, None]
-    channels = q.shape[2]
-    if channels in (1, 2):
-        return q[:, :, :1].repeat(3, axis=2), (q[:, :, 1] if channels == 2 else None)
-    if channels in (3, 4):
-        return q[:, :, :3], (q[:, :, 3] if channels == 4 else None)
-    raise ValueError(f"unsupported image with {channels} channels")
+__all__ = ["MAP_MODES", "NAV2_VERSIONS", "expand_home", "map_server_occupancy", "map_trajectory_path",
+           "read_map_server", "read_map_trajectory"]
 
 
-def _scale_values(occ: np.ndarray, alpha: np.ndarray | None, free_thresh: float,
-                  occupied_thresh: float) -> np.ndarray:
-    """``scale`` mode: 100 / 0 beyond the thresholds, 1..99 between them, -1 where transparent."""
-    opaque = np.ones(occ.shape, bool) if alpha is None else alpha >= 1.0
-    out = np.full(occ.shape, -1, np.int16)
-    occupied = opaque & (occupied_thresh < occ)
-    free = opaque & ~occupied & (occ < free_thresh)
-    middle = opaque & ~occupied & ~free
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scaled = np.rint((occ - free_thresh) / (occupied_thresh - free_thresh) * 100.0)
-    if np.any(middle & ~np.isfinite(scaled)):
-        raise ValueError("scale mode with free_thresh == occupied_thresh leaves some pixels undefined")
-    out[middle] = scaled[middle].astype(np.int16)
-    out[occupied], out[free] = 100, 0
-    return out.astype(np.int8)
-
-
-def _raw_values(shade: np.ndarray) -> np.ndarray:
-    """``raw`` mode: the pixel value itself (``std::round`` of it), -1 outside 0..100."""
-    v = shade * 255.0
-    p = np.trunc(v) + np.where(np.abs(v - np.trunc(v)) >= 0.5, np.sign(v), 0.0)  # std::round
-    return np.where((p >= 0) & (p <= 100), p, -1).astype(np.int8)
-
-
-def map_server_occupancy(image: np.ndarray, *, mode: str, negate: bool, free_thresh: float,
-                         occupied_thresh: float) -> np.ndarray:
-    """Compute the int8 ``nav_msgs/OccupancyGrid`` values map_io makes of an image (**row 0 = top**, as read).
+def expand_home(path: str | Path) -> Path:
+    """Expand a leading ``~/`` with ``$HOME``, as map_io's ``expand_user_home_dir_if_needed`` does.
 
     Parameters
     ----------
-    image : (H, W) or (H, W, C) uint8 / uint16
-        As decoded by OpenCV (BGR / BGRA channel order; the mean does not depend on it).
-    mode : str
-        One of :data:`MAP_MODES`.
-    negate : bool
-        The YAML's ``negate``: a pixel's occupancy is its shade (True) or one minus it (False).
-    free_thresh, occupied_thresh : float
-        Occupancy (0..1) below which a pixel is free, above which it is occupied.
+    path : str or Path
+        A map YAML path.
 
     Returns
     -------
-    (H, W) int8
-        100 occupied, 0 free, -1 unknown; 1..99 in ``scale`` mode and 0..100 in ``raw`` mode.
-
-    Examples
-    --------
-    >>> grey = np.array([[0, 205, 254]], np.uint8)
-    >>> map_server_occupancy(grey, mode="trinary", negate=False, free_thresh=0.196, occupied_thresh=0.65)
-    array([[100,  -1,   0]], dtype=int8)
+    Path
+        ``path`` with ``~/`` replaced by ``$HOME/`` (unchanged without the prefix or without ``HOME``).
     """
-    rgb, alpha = _rgb_alpha(image)
-    total, n = rgb.sum(axis=2), 3.0
-    if mode == "trinary" and alpha is not None:  # GraphicsMagick's matte joins the mean in trinary mode only
-        total, n = total + alpha, 4.0
-    shade = total / n
-    occ = shade if negate else 1.0 - shade
-    if mode == "trinary":
-        return np.where(occupied_thresh < occ, 100, np.where(occ < free_thresh, 0, -1)).astype(np.int8)
-    if mode == "scale":
-        return _scale_values(occ, alpha, free_thresh, occupied_thresh)
-    if mode == "raw":
-        return _raw_values(shade)
-    raise ValueError(f"unknown map mode {mode!r} (expected one of {MAP_MODES})")
+    text = os.fspath(path)
+    home = os.environ.get("HOME", "")
+    if len(text) >= 2 and text.startswith("~/") and home:
+        return Path(home + text[1:])
+    return Path(text)
 
 
-def _read_values(yaml_path: str | Path, meta: dict) -> np.ndarray:
+def _read_values(yaml_path: str | Path, meta: dict, nav2: str) -> np.ndarray:
     """Read the occupancy values of the image a map YAML names (row 0 = top); errors name the file."""
     import cv2  # (lazy: importing stages.io stays light)
 
@@ -115,44 +56,22 @@ def _read_values(yaml_path: str | Path, meta: dict) -> np.ndarray:
         raise InputFileError(image_path, "cannot decode the map image (not a PGM/PNG/... OpenCV reads)")
     try:
         return map_server_occupancy(image, mode=meta["mode"], negate=meta["negate"],
-                                    free_thresh=meta["free_thresh"], occupied_thresh=meta["occupied_thresh"])
+                                    free_thresh=meta["free_thresh"], occupied_thresh=meta["occupied_thresh"],
+                                    nav2=nav2)
     except ValueError as exc:
         raise InputFileError(image_path, str(exc)) from None
 
 
-def _apply(transform: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    return xy @ transform[:2, :2].T + transform[:2, 2]
+def read_map_server(yaml_path: str | Path, *, frame_xy: np.ndarray | None = None, nav2: str = "jazzy") -> TernaryGrid:
+    """Read a map_server YAML + image into a ternary map, as Nav2 loads it.
 
-
-def _unrotate(cells: np.ndarray, geometry: GridGeometry, yaw: float) -> tuple[np.ndarray, np.ndarray, GridGeometry]:
-    """Resample a map rotated by ``yaw`` about its lower-left corner onto the lattice that covers it.
-
-    Returns ``(cells, p_free, geometry)`` on the axis-aligned lattice.
-    """
-    from ..eval.resample import lattice_covering, resample_cells  # (stages.eval reads maps through here)
-
-    ox, oy = geometry.origin_x, geometry.origin_y
-    width, height = geometry.width, geometry.height
-    c, s = math.cos(yaw), math.sin(yaw)
-    rotate = np.array([[c, -s, ox - (c * ox - s * oy)], [s, c, oy - (s * ox + c * oy)], [0, 0, 1.0]])
-    corners = np.array([[ox, oy], [ox + width * geometry.resolution, oy],
-                        [ox, oy + height * geometry.resolution],
-                        [ox + width * geometry.resolution, oy + height * geometry.resolution]])
-    corners = _apply(rotate, corners)
-    target = lattice_covering(corners.min(axis=0), corners.max(axis=0), geometry.resolution, anchor=(ox, oy))
-    cells = resample_cells(cells, geometry, target, transform=rotate)
-    p_free = np.where(cells == UNKNOWN, np.nan, np.where(cells == OCCUPIED, 0.0, 1.0)).astype(np.float32)
-    return cells, p_free, target
-
-
-def read_map_server(yaml_path: str | Path, *, frame_xy: np.ndarray | None = None) -> TernaryGrid:
-    """Read a map_server YAML + image into a ternary map, exactly as Nav2 loads it.
-
-    The YAML follows ``loadMapYaml`` (:func:`read_map_yaml`), the pixels ``loadMapFromFile``
-    (:func:`map_server_occupancy`); rows are flipped so that row 0 is the bottom. The three classes are
-    those of Nav2's static costmap layer (``trinary_costmap``): -1 unknown, 100 occupied, every other
-    value (scale / raw modes) free. ``p_free`` is ``1 - value/100`` where known. A non-zero origin yaw is
-    honoured by resampling the image onto the axis-aligned lattice that covers it.
+    The YAML follows ``loadMapYaml`` (:func:`read_map_yaml`; a leading ``~/`` is expanded with
+    ``$HOME``), the pixels ``loadMapFromFile`` of the chosen Nav2 version
+    (:func:`~stages.io.map_pixels.map_server_occupancy`); rows are flipped so that row 0 is the bottom.
+    The cells are classed as Nav2's static costmap layer sees them
+    (:func:`~stages.io.map_pixels.occupancy_classes`: unknown, lethal and inscribed → occupied, the
+    rest free). ``p_free`` is ``1 - value/100`` where known. A rotated origin keeps the image's size and
+    cells, as Nav2 does: the yaw is carried as ``geometry.yaw`` (``eval.compare`` applies it).
 
     Parameters
     ----------
@@ -160,6 +79,8 @@ def read_map_server(yaml_path: str | Path, *, frame_xy: np.ndarray | None = None
         The map YAML.
     frame_xy : (F, 2) float, optional
         The sensor trajectory to attach to the map (map units), e.g. :func:`read_map_trajectory`'s.
+    nav2 : {"jazzy", "humble"}
+        The Nav2 loader to follow: current Nav2 (jazzy and later, the default) or humble's.
 
     Returns
     -------
@@ -171,19 +92,18 @@ def read_map_server(yaml_path: str | Path, *, frame_xy: np.ndarray | None = None
     InputFileError
         Naming the YAML (or the image) and what is wrong: a missing key, a missing or undecodable image.
     """
+    check_nav2_version(nav2)
+    yaml_path = expand_home(yaml_path)
     meta = read_map_yaml(yaml_path)
-    values = _read_values(yaml_path, meta)
+    values = _read_values(yaml_path, meta, nav2)
     values = np.ascontiguousarray(values[::-1])  # map_io: data[w * (h - y - 1) + x]
-    cells = np.full(values.shape, FREE, np.int8)
-    cells[values == -1] = UNKNOWN
-    cells[values == 100] = OCCUPIED
+    cells = occupancy_classes(values, nav2=nav2)
     p_free = np.where(values >= 0, 1.0 - values.astype(np.float32) / 100.0, np.nan).astype(np.float32)
     ox, oy, yaw = meta["origin"]
     height, width = cells.shape
-    geometry = GridGeometry(float(ox), float(oy), float(meta["resolution"]), int(width), int(height))
+    geometry = GridGeometry(float(ox), float(oy), float(meta["resolution"]), int(width), int(height),
+                            yaw=float(yaw))
     xy = np.zeros((0, 2)) if frame_xy is None else np.asarray(frame_xy, np.float64).reshape(-1, 2)
-    if abs(yaw) > 1e-12:  # the image is rotated about its lower-left corner
-        cells, p_free, geometry = _unrotate(cells, geometry, yaw)
     return TernaryGrid(geometry, cells, p_free, xy)
 
 

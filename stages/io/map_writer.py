@@ -1,81 +1,80 @@
 """Write a ternary map as a ROS map_server / Nav2 map (PGM or PNG + YAML), and as an NPZ of its arrays.
 
 map_server semantics (Nav2 ``nav2_map_server/src/map_io.cpp``): a pixel's occupancy is
-``occ = (255 - pixel) / 255`` (``negate: 0``) or ``pixel / 255`` (``negate: 1``); in ``trinary`` mode
-``occ > occupied_thresh`` is occupied, ``occ < free_thresh`` free, anything else unknown; image row 0 is
-the **top** of the map and ``origin`` is the pose of the lower-left pixel. We write map_saver's greys
-(free 254, unknown 205, occupied 0) and thresholds that read each of them back as what it was: unknown
-205 is ``occ = 0.196``, so ``free_thresh`` must not exceed 0.196 (Nav2's default 0.25 would read unknown
-space as free).
+``occ = (255 - pixel) / 255`` (``negate: 0``) or ``pixel / 255`` (``negate: 1``); image row 0 is the
+**top** of the map and ``origin`` is the pose of the lower-left pixel. Trinary mode writes map_saver's
+greys (free 254, unknown 205, occupied 0) with thresholds that read each of them back as what it was in
+both Nav2 versions; scale mode writes the inverse of Nav2's scaling, so that every cell loads back with
+its class and with Nav2's value ``100 * (1 - p_free)`` (:mod:`stages.io.map_thresholds`). A 0 threshold
+means Nav2's saver default; ``image:`` is quoted when YAML needs it. See ``docs/nav2.md``.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 
 from ..model import FREE, OCCUPIED, CounterGrid, GridGeometry, TernaryGrid
 from .files import atomic_path, atomic_write_bytes
+from .map_thresholds import (
+    FREE_GREY,
+    MAX_FREE_VALUE,
+    OCCUPIED_GREY,
+    UNKNOWN_GREY,
+    check_scale_thresholds,
+    check_trinary_thresholds,
+    saver_thresholds,
+    scale_greys,
+)
 from .png import png_bytes
 
-FREE_GREY, UNKNOWN_GREY, OCCUPIED_GREY = 254, 205, 0  # map_saver's trinary values (negate 0)
+__all__ = ["FREE_GREY", "OCCUPIED_GREY", "UNKNOWN_GREY", "check_trinary_thresholds", "map_server_image",
+           "map_server_yaml", "pgm_bytes", "write_map_npz", "write_map_server", "write_pgm", "yaml_string"]
 
 
-def _occ_of_grey(grey: int, negate: bool) -> float:
-    return grey / 255.0 if negate else (255 - grey) / 255.0
+def _free_values(p_free: np.ndarray) -> np.ndarray:
+    """Nav2's value ``round(100 * (1 - p_free))`` of free cells, capped at 98 (NaN: 0)."""
+    p = p_free.astype(np.float64)
+    value = np.where(np.isfinite(p), np.trunc((1.0 - np.clip(p, 0.0, 1.0)) * 100.0 + 0.5), 0.0)
+    return np.clip(value, 0, MAX_FREE_VALUE).astype(np.int64)
 
 
-def check_trinary_thresholds(free_thresh: float, occupied_thresh: float) -> None:
-    """Raise ValueError unless map_server reads our free/unknown/occupied greys back unchanged.
-
-    Parameters
-    ----------
-    free_thresh, occupied_thresh : float
-        The map YAML's thresholds, occupancies in [0, 1].
-
-    Raises
-    ------
-    ValueError
-        Naming the threshold at fault and the range it must lie in.
-
-    Examples
-    --------
-    >>> check_trinary_thresholds(0.196, 0.65)
-    >>> check_trinary_thresholds(0.25, 0.65)
-    Traceback (most recent call last):
-    ...
-    ValueError: 'free_thresh' 0.25 must be in (0.0039, 0.1961]: the unknown grey 205 reads as occ=0.1961 and would load as free
-    """  # noqa: E501
-    occ_free, occ_unknown, occ_occ = (_occ_of_grey(g, False) for g in (FREE_GREY, UNKNOWN_GREY, OCCUPIED_GREY))
-    if not 0.0 <= free_thresh < occupied_thresh <= 1.0:
-        raise ValueError(f"need 0 <= free_thresh < occupied_thresh <= 1 on occupancy "
-                         f"(got free_thresh={free_thresh}, occupied_thresh={occupied_thresh})")
-    if not occ_free < free_thresh <= occ_unknown:
-        raise ValueError(f"'free_thresh' {free_thresh} must be in ({occ_free:.4f}, {occ_unknown:.4f}]: "
-                         f"the unknown grey {UNKNOWN_GREY} reads as occ={occ_unknown:.4f} and would load as free")
-    if not occ_unknown <= occupied_thresh < occ_occ:
-        raise ValueError(f"'occupied_thresh' {occupied_thresh} must be in [{occ_unknown:.4f}, 1): "
-                         "otherwise unknown or occupied cells do not load back as themselves")
+def _scale_image(ternary: TernaryGrid, negate: bool, free_thresh: float, occupied_thresh: float) -> np.ndarray:
+    """BGRA greys of a scale-mode export (row 0 = bottom): the inverse of Nav2's scaling, unknown transparent."""
+    occupied_grey, free_greys = scale_greys(free_thresh, occupied_thresh, negate)
+    grey = free_greys[_free_values(ternary.p_free)]
+    grey[ternary.cells == OCCUPIED] = occupied_grey
+    unknown = (ternary.cells != FREE) & (ternary.cells != OCCUPIED)
+    grey[unknown] = 255 - UNKNOWN_GREY if negate else UNKNOWN_GREY
+    alpha = np.where(unknown, 0, 255).astype(np.uint8)
+    return np.dstack([grey, grey, grey, alpha])
 
 
-def map_server_image(ternary: TernaryGrid, *, mode: str = "trinary", negate: bool = False) -> np.ndarray:
+def map_server_image(ternary: TernaryGrid, *, mode: str = "trinary", negate: bool = False,
+                     free_thresh: float = 0.25, occupied_thresh: float = 0.65) -> np.ndarray:
     """Draw the map_server image of a ternary map, **row 0 = top** (rows flipped).
 
     Parameters
     ----------
     ternary : TernaryGrid
         The map.
-    mode : {"trinary", "scale"}
-        ``trinary``: the three greys; ``scale``: the grey of ``p_free``.
+    mode : {"trinary", "scale", "raw"}
+        ``trinary``: the three greys; ``scale``: the grey Nav2 scales back to the cell's value; ``raw``:
+        the value itself (unknown 255), as Nav2's saver writes it.
     negate : bool
         Invert the greys, so that the map still loads as the same occupancy with ``negate: 1``.
+    free_thresh, occupied_thresh : float
+        The YAML's thresholds (scale mode: the greys depend on them).
 
     Returns
     -------
     numpy.ndarray
-        ``trinary``: (H, W) uint8 greys 254 / 205 / 0. ``scale``: (H, W, 4) uint8 BGRA where the grey is
-        ``round(255 * p_free)`` and unknown cells are transparent (alpha 0), which map_server reads as -1.
+        ``trinary``: (H, W) uint8 greys 254 / 205 / 0. ``scale``: (H, W, 4) uint8 BGRA: occupied cells
+        load as 100 (lethal), free cells as ``round(100 * (1 - p_free))`` capped at 98 (99 is Nav2's
+        inscribed value) — the nearest value 8-bit greys can give —, unknown cells are transparent.
+        ``raw``: (H, W) uint8 values 0..100, unknown 255.
 
     Examples
     --------
@@ -93,15 +92,14 @@ def map_server_image(ternary: TernaryGrid, *, mode: str = "trinary", negate: boo
             grey = 255 - grey
         return np.ascontiguousarray(grey[::-1])
     if mode == "scale":
-        p = ternary.p_free
-        known = np.isfinite(p)
-        grey = np.zeros(p.shape, np.uint8)
-        grey[known] = np.rint(np.clip(p[known], 0, 1) * 255).astype(np.uint8)
-        if negate:
-            grey = 255 - grey
-        alpha = np.where(known, 255, 0).astype(np.uint8)
-        return np.ascontiguousarray(np.dstack([grey, grey, grey, alpha])[::-1])
-    raise ValueError(f"unknown map_server mode {mode!r} (expected 'trinary' or 'scale')")
+        return np.ascontiguousarray(_scale_image(ternary, negate, free_thresh, occupied_thresh)[::-1])
+    if mode == "raw":  # Nav2's saver: the value itself as the grey, unknown 255
+        grey = np.full(ternary.cells.shape, 255, np.uint8)
+        grey[ternary.cells == OCCUPIED] = 100
+        free = ternary.cells == FREE
+        grey[free] = _free_values(ternary.p_free[free])
+        return np.ascontiguousarray(grey[::-1])
+    raise ValueError(f"unknown map_server mode {mode!r} (expected 'trinary', 'scale' or 'raw')")
 
 
 def pgm_bytes(image: np.ndarray, comment: str = "") -> bytes:
@@ -150,6 +148,46 @@ def write_pgm(path: str | Path, image: np.ndarray, comment: str = "") -> Path:
     return atomic_write_bytes(path, pgm_bytes(image, comment))
 
 
+_PLAIN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]*\Z")
+
+
+def yaml_string(text: str) -> str:
+    r"""Write ``text`` as a YAML scalar that yaml-cpp and PyYAML both read back as that string.
+
+    Plain when it is safe (letters, digits, ``_ . + -``, and not a number, bool or null to YAML 1.1),
+    double-quoted with escapes otherwise.
+
+    Parameters
+    ----------
+    text : str
+        E.g. an image name.
+
+    Returns
+    -------
+    str
+        The YAML scalar.
+
+    Examples
+    --------
+    >>> yaml_string("map.pgm"), yaml_string("map #1.pgm"), yaml_string("yes")
+    ('map.pgm', '"map #1.pgm"', '"yes"')
+    """
+    import yaml
+
+    if _PLAIN.match(text) and yaml.safe_load(text) == text:
+        return text
+    out = []
+    for ch in text:
+        code = ord(ch)
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif 0x20 <= code < 0x7F:
+            out.append(ch)
+        else:
+            out.append(f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}")
+    return '"' + "".join(out) + '"'
+
+
 def _num(x: float) -> str:
     return repr(float(x)) if x != 0 else "0.0"
 
@@ -162,7 +200,7 @@ def map_server_yaml(image_name: str, geometry: GridGeometry, *, mode: str = "tri
     Parameters
     ----------
     image_name : str
-        The image, relative to the YAML.
+        The image, relative to the YAML; quoted when YAML needs it (:func:`yaml_string`).
     geometry : GridGeometry
         The map's lattice: ``resolution`` (map units per cell) and the lower-left corner as ``origin``.
     mode : {"trinary", "scale"}
@@ -193,7 +231,7 @@ def map_server_yaml(image_name: str, geometry: GridGeometry, *, mode: str = "tri
     free_thresh: 0.196
     """
     lines = [f"# {c}" for c in comment.splitlines()] + [
-        f"image: {image_name}",
+        f"image: {yaml_string(image_name)}",
         f"mode: {mode}",
         f"resolution: {_num(geometry.resolution)}",
         f"origin: [{_num(geometry.origin_x)}, {_num(geometry.origin_y)}, {_num(yaw)}]",
@@ -204,24 +242,17 @@ def map_server_yaml(image_name: str, geometry: GridGeometry, *, mode: str = "tri
     return "\n".join(lines) + "\n"
 
 
-def _check_thresholds(mode: str, free_thresh: float, occupied_thresh: float) -> None:
-    if mode == "trinary":
-        check_trinary_thresholds(free_thresh, occupied_thresh)
-    elif not 0.0 <= free_thresh < occupied_thresh <= 1.0:
-        raise ValueError(f"need 0 <= free_thresh < occupied_thresh <= 1 (got {free_thresh}, {occupied_thresh})")
-
-
 def write_map_server(ternary: TernaryGrid, yaml_path: str | Path, *, mode: str = "trinary",
                      negate: bool = False, occupied_thresh: float = 0.65, free_thresh: float = 0.196,
-                     comment: str = "") -> tuple[Path, Path]:
-    """Write ``<name>.pgm`` (trinary) or ``<name>.png`` (scale) and ``<name>.yaml``, both atomically.
+                     comment: str = "", pgm_comment: str = "cloudgrid map_server export") -> tuple[Path, Path]:
+    """Write ``<name>.pgm`` (trinary, raw) or ``<name>.png`` (scale) and ``<name>.yaml``, both atomically.
 
-    Nothing is left behind if either write fails.
+    Nothing is left behind if either write fails; a missing folder is created (Nav2's saver refuses it).
 
     Parameters
     ----------
     ternary : TernaryGrid
-        The map.
+        The map; an empty one (0 cells) is refused: Nav2 cannot load it.
     yaml_path : str or Path
         The YAML to write (``.yaml`` is appended unless it ends in ``.yaml`` / ``.yml``); the image goes
         beside it with the same stem.
@@ -230,28 +261,38 @@ def write_map_server(ternary: TernaryGrid, yaml_path: str | Path, *, mode: str =
     negate : bool
         Write inverted greys (``negate: 1``).
     occupied_thresh, free_thresh : float
-        The YAML's thresholds (0..1); in trinary mode they must read the three greys back
-        (:func:`check_trinary_thresholds`).
+        The YAML's thresholds (0..1; 0 means Nav2's saver default, :func:`saver_thresholds`). In trinary
+        mode they must read the three greys back in both Nav2 versions (:func:`check_trinary_thresholds`).
     comment : str
         Comment lines at the top of the YAML.
+    pgm_comment : str
+        The PGM header's comment line (none when empty).
 
     Returns
     -------
     tuple of Path
         ``(yaml_path, image_path)``.
     """
-    _check_thresholds(mode, free_thresh, occupied_thresh)
+    free_thresh, occupied_thresh = saver_thresholds(mode, free_thresh, occupied_thresh)
+    if mode == "trinary":
+        check_trinary_thresholds(free_thresh, occupied_thresh)
+    elif mode in ("scale", "raw"):
+        check_scale_thresholds(free_thresh, occupied_thresh)
+    else:
+        raise ValueError(f"unknown map_server mode {mode!r} (expected 'trinary', 'scale' or 'raw')")
+    if ternary.cells.size == 0:
+        raise ValueError(f"cannot write an empty map ({ternary.geometry.width} x {ternary.geometry.height} cells): "
+                         "Nav2 cannot load it")
     yaml_path = Path(yaml_path)
     if yaml_path.suffix not in (".yaml", ".yml"):
         yaml_path = yaml_path.with_name(yaml_path.name + ".yaml")
-    image_path = yaml_path.with_suffix(".pgm" if mode == "trinary" else ".png")
-    image = map_server_image(ternary, mode=mode, negate=negate)
-    if mode == "trinary":
-        data = pgm_bytes(image, "cloudgrid map_server export")
-    else:
-        data = png_bytes(image)
+    image_path = yaml_path.with_suffix(".png" if mode == "scale" else ".pgm")
+    image = map_server_image(ternary, mode=mode, negate=negate, free_thresh=free_thresh,
+                             occupied_thresh=occupied_thresh)
+    data = png_bytes(image) if mode == "scale" else pgm_bytes(image, pgm_comment)
     text = map_server_yaml(image_path.name, ternary.geometry, mode=mode, negate=negate,
-                           occupied_thresh=occupied_thresh, free_thresh=free_thresh, comment=comment)
+                           occupied_thresh=occupied_thresh, free_thresh=free_thresh,
+                           yaw=ternary.geometry.yaw, comment=comment)
     with atomic_path(image_path) as tmp_image, atomic_path(yaml_path) as tmp_yaml:
         tmp_image.write_bytes(data)
         tmp_yaml.write_text(text)
