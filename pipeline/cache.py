@@ -14,6 +14,7 @@ import hashlib
 import importlib
 import json
 import os
+import shutil
 import time
 import warnings
 from pathlib import Path
@@ -125,8 +126,22 @@ class Cache:
         self.root = Path(root)
 
     def _paths(self, stage_name: str, key: str) -> tuple[Path, Path]:
+        if not stage_name or "/" in stage_name or "\\" in stage_name or stage_name.startswith(".") \
+                or ".." in stage_name:
+            raise ValueError(f"stage name {stage_name!r} cannot name a cache folder (no '/', no '..')")
         folder = self.root / stage_name
         return folder / f"{key}.npz", folder / f"{key}.json"
+
+    @staticmethod
+    def _remove(path: Path) -> None:
+        """Remove a broken entry's file, or whatever stands in its place (a folder, a dangling link)."""
+        try:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+        except OSError:
+            pass
 
     def load(self, stage_name: str, key: str) -> dict[str, Any] | None:
         """The cached outputs, or None on a miss or a corrupted entry (which is then removed)."""
@@ -135,6 +150,8 @@ class Cache:
             return None
         try:
             sidecar = json.loads(meta_path.read_text())
+            if sidecar.get("key") != key:  # an entry copied or renamed under another key
+                raise ValueError(f"it was made for key {str(sidecar.get('key'))[:12]}…, not {key[:12]}…")
             if sidecar.get("npz_sha256") != file_sha256(data_path):
                 raise ValueError("content hash mismatch")
             with np.load(data_path, allow_pickle=False) as npz:
@@ -143,8 +160,8 @@ class Cache:
             return {kind: _rebuild(kind, arrays, meta) for kind in sidecar["outputs"]}
         except Exception as exc:  # a broken entry must never break a run
             warnings.warn(f"cache entry {data_path} is corrupted ({exc}); recomputing", stacklevel=2)
-            data_path.unlink(missing_ok=True)
-            meta_path.unlink(missing_ok=True)
+            self._remove(data_path)
+            self._remove(meta_path)
             return None
 
     def store(self, stage_name: str, key: str, outputs: dict[str, Any], material: dict) -> None:
@@ -153,6 +170,9 @@ class Cache:
         for kind, value in outputs.items():
             _flatten(value, kind, arrays, meta)
         data_path, meta_path = self._paths(stage_name, key)
+        for path in (data_path, meta_path):  # a folder in an entry's place is not ours to keep
+            if path.is_dir() and not path.is_symlink():
+                self._remove(path)
         with atomic_path(data_path) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)

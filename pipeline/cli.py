@@ -18,6 +18,7 @@ from .errors import CloudgridError, ConfigError, InputFileError
 from .progress import set_progress
 from .registry import all_stages, did_you_mean
 from .runner import metrics_table, run_pipeline
+from .staging import describe_os_error
 
 DEMO_CONFIG = "demo.yaml"
 
@@ -32,6 +33,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="override a param (value parsed as YAML); also output_dir=PATH; repeatable")
     p.add_argument("-o", "--output-dir", help="where results go (default: the config's output_dir)")
     p.add_argument("--cache-dir", help="stage cache (default: $CLOUDGRID_CACHE_DIR or ~/.cache/cloudgrid)")
+    p.add_argument("--max-memory", metavar="SIZE", help="refuse a grid needing more (e.g. 4GB; default: the "
+                   "config's max_memory, else half the available RAM)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,10 +70,19 @@ def build_parser() -> argparse.ArgumentParser:
     p_online.add_argument("--pose-tolerance", type=float, default=0.05, metavar="UNITS",
                           help="keyframe motion that counts as a pose change (loop closure), map units")
 
-    p_cmp = sub.add_parser("compare", help="score a map_server map against a reference map (metrics JSON + "
-                           "overlay PNG)")
+    p_cmp = sub.add_parser("compare", help="score a map_server map against a reference map or a published map "
+                           "picture (metrics JSON + overlay PNG)")
     p_cmp.add_argument("map", help="map_server YAML of the map to score")
-    p_cmp.add_argument("reference", help="map_server YAML of the reference (ground truth)")
+    p_cmp.add_argument("reference", nargs="?", help="map_server YAML of the reference (ground truth)")
+    p_cmp.add_argument("--ref-image", metavar="FILE", help="instead of a reference YAML: a map picture (PNG, JPG, "
+                       "PGM) without a YAML, classified by grey level; its resolution is unknown unless "
+                       "--ref-resolution, so --align image also finds the scale")
+    p_cmp.add_argument("--ref-resolution", type=float, metavar="UNITS", help="--ref-image: map units per pixel, "
+                       "if known (origin at the picture's lower-left corner)")
+    p_cmp.add_argument("--occupied-max", type=int, default=191, metavar="GREY",
+                       help="--ref-image: grey levels <= GREY are occupied (default 191)")
+    p_cmp.add_argument("--free-min", type=int, default=235, metavar="GREY",
+                       help="--ref-image: grey levels >= GREY are free, the levels between unknown (default 235)")
     p_cmp.add_argument("--align", choices=("none", "similarity", "image"), default="none",
                        help="none: shared frame; similarity: Umeyama on the trajectories in the NPZ beside each "
                             "YAML; image: OpenCV ECC on the occupied cells (default none)")
@@ -81,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_cmp.add_argument("--rigid", action="store_true", help="--align similarity without scale")
     p_cmp.add_argument("--nav2", choices=("jazzy", "humble"), default="jazzy",
                        help="read the maps as this Nav2 loads them (default jazzy: current Nav2; docs/nav2.md)")
+    p_cmp.add_argument("--tolerance", type=int, default=1, metavar="CELLS",
+                       help="slack of the occupied scores *_within, cells (default 1)")
     p_cmp.add_argument("-o", "--output-dir", default=".", help="where MAP_vs_REF.json/.png go (default: .)")
 
     p_demo = sub.add_parser("demo", help="run the embedded default on a generated scene")
@@ -127,14 +141,38 @@ def _compare(args: argparse.Namespace) -> int:
 
     if args.resolution is not None and not args.resolution > 0:
         raise ConfigError(f"--resolution must be > 0 (got {args.resolution})")
+    if (args.reference is None) == (args.ref_image is None):
+        raise ConfigError("compare needs a reference: a map_server YAML or --ref-image FILE (one of them)")
+    if args.tolerance < 0:
+        raise ConfigError(f"--tolerance must be >= 0 (got {args.tolerance})")
+    image_scale = "fixed"
+    if args.ref_image is not None:
+        if args.ref_resolution is not None and not args.ref_resolution > 0:
+            raise ConfigError(f"--ref-resolution must be > 0 (got {args.ref_resolution})")
+        if not 0 <= args.occupied_max < args.free_min <= 255:
+            raise ConfigError(f"--occupied-max and --free-min must satisfy 0 <= occupied-max < free-min <= 255 "
+                              f"(got {args.occupied_max}, {args.free_min})")
+        if args.align == "similarity":
+            raise ConfigError("--align similarity needs the reference's trajectory, and a map picture carries "
+                              "none: use --align image")
+        if args.ref_resolution is None:
+            if args.align != "image":
+                raise ConfigError(f"--ref-image without --ref-resolution has no scale: use --align image, which "
+                                  f"finds it (got --align {args.align})")
+            image_scale = "search"
+    picture = None if args.ref_image is None else {"resolution": args.ref_resolution,
+                                                    "occupied_max": args.occupied_max, "free_min": args.free_min}
     comparison, metrics_path, overlay_path = compare_map_files(
-        args.map, args.reference, output_dir=args.output_dir, align=args.align,
+        args.map, args.reference or args.ref_image, ref_picture=picture, output_dir=args.output_dir, align=args.align,
         resolution=args.resolution, image_motion=args.motion, estimate_scale=not args.rigid,
-        nav2=args.nav2)
-    m = comparison.metrics
-    print(f"cloudgrid: {args.map} vs {args.reference} (align {args.align}, "
+        nav2=args.nav2, tolerance=args.tolerance, image_scale=image_scale)
+    m, a = comparison.metrics, comparison.alignment
+    print(f"cloudgrid: {args.map} vs {args.reference or args.ref_image} (align {args.align}, "
           f"{comparison.geometry.resolution:g} per cell)")
     print("  " + " ".join(f"{k}={m[k]:.4g}" for k in REPORTED_METRICS))
+    if "ref_pixel_size" in a:
+        print(f"  scale found: {a['ref_pixel_size']:.5g} map units (m) per reference pixel "
+              f"(rotation {a['rotation_deg']:.2f} deg, ECC score {a['score']:.3f})")
     print(f"  wrote: {metrics_path}, {overlay_path}")
     return 0
 
@@ -167,12 +205,17 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("default")
     if args.command not in COMMANDS:
         parser.error(f"unknown command {args.command!r}")
+    if getattr(args, "max_memory", None) is not None:
+        args.overrides = [*args.overrides, f"max_memory={args.max_memory}"]
     try:
         return COMMANDS[args.command](args)
     except (CloudgridError, InputFileError) as exc:
         for line in str(exc).splitlines():
             print(f"cloudgrid: error: {line}", file=sys.stderr)
         return 2 if args.command == "validate" else 1
+    except OSError as exc:  # a disk error outside a run's stages (metrics.md, compare's outputs)
+        print(f"cloudgrid: error: {describe_os_error(exc)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("cloudgrid: interrupted", file=sys.stderr)
         return 130

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,15 +31,25 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
+from .config_checks import (
+    check_finite,
+    check_input_files,
+    check_output_dir,
+    check_output_paths,
+    format_pydantic_error,
+    run_settings,
+)
 from .config_yaml import ConfigLoader, _Lines, read_config_file, yaml_load  # noqa: F401 (re-exported)
 from .errors import ConfigError
 from .registry import STANDS_IN, StageParams, StageSpec, all_stages, did_you_mean, path_role
 
-TOP_LEVEL_KEYS = ("stages", "output_dir", "cache_dir", "description")
+TOP_LEVEL_KEYS = ("stages", "output_dir", "cache_dir", "description", "max_memory", "allow_outside_output")
 PATH_KEYS = ("output_dir", "cache_dir")
 
 
 STAGE_KEYS = ("stage", "name", "params", "inputs", "enabled")
+#: a stage name is identifiers joined by dots (it names a cache folder: no '/', no '..')
+STAGE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*")
 
 
 @dataclass(frozen=True)
@@ -65,6 +76,10 @@ class PipelineConfig:
     stages: tuple[StageConfig, ...]
     description: str = ""
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+    #: the most bytes a grid or its buffers may take (None: half the available RAM)
+    max_memory: int | None = None
+    #: outputs may be written outside ``output_dir``
+    allow_outside_output: bool = False
 
 
 def _parse_override(item: str) -> tuple[str, Any]:
@@ -83,6 +98,12 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
 
     Values are parsed as YAML (``0.5`` → float, ``true`` → bool, ``[1, 2]`` → list).
     """
+    return _apply_overrides(data, overrides)[0]
+
+
+def _apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> tuple[dict, dict[tuple, str]]:
+    """:func:`apply_overrides`, and the config path each ``--set`` item set (so errors blame the item)."""
+    origin: dict[tuple, str] = {}
     data = copy.deepcopy(data)
     stages = data.get("stages") if isinstance(data.get("stages"), list) else []
     for item in overrides:
@@ -91,6 +112,7 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
             # a path typed on the command line is relative to the working directory
             data[key] = os.path.abspath(os.path.expanduser(value)) if key in PATH_KEYS and isinstance(value, str) \
                 else value
+            origin[(key,)] = item
             continue
         names: dict[str, list[int]] = {}
         for i, entry in enumerate(stages):
@@ -112,6 +134,7 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
         param_name = key[len(match) + 1:]
         if param_name == "enabled":  # --set post.boundary.enabled=false switches a stage off
             entry["enabled"] = value
+            origin[("stages", targets[0], "enabled")] = item
             continue
         spec = all_stages().get(entry.get("stage"))
         if (spec is not None and param_name in spec.params.model_fields and isinstance(value, str)
@@ -120,33 +143,8 @@ def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
         if not isinstance(entry.get("params"), dict):
             entry["params"] = {}
         entry["params"][param_name] = value
-    return data
-
-
-def _format_pydantic_error(err: dict, model: type[StageParams]) -> tuple[str | None, str]:
-    """(field, message) for one pydantic error, in our words."""
-    loc = [str(p) for p in err.get("loc", ())]
-    fieldname = loc[0] if loc else None
-    kind = err.get("type", "")
-    value = err.get("input")
-    if kind == "extra_forbidden":
-        renamed = model.renamed_params.get(fieldname or "")
-        if renamed is not None and renamed in model.model_fields:
-            return fieldname, f"unknown param {fieldname!r}: it was renamed to {renamed!r}"
-        return fieldname, f"unknown param {fieldname!r}{did_you_mean(fieldname, model.model_fields)}"
-    if kind == "missing":
-        return fieldname, "required param is missing"
-    msg = err.get("msg", "invalid value")
-    msg = msg.removeprefix("Value error, ")
-    if fieldname is None:
-        return None, msg
-    annotation = model.model_fields[fieldname].annotation if fieldname in model.model_fields else None
-    type_name = getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")
-    if kind in ("literal_error", "enum"):  # the message already lists the options
-        return fieldname, f"{msg[0].lower()}{msg[1:]} (got {value!r})"
-    if kind.endswith("_type"):
-        return fieldname, f"{msg[0].lower()}{msg[1:]} (got {value!r}; expected {type_name})"
-    return fieldname, f"{msg[0].lower()}{msg[1:]} (got {value!r})"
+        origin[("stages", targets[0], "params", param_name)] = item
+    return data, origin
 
 
 def _resolve(path: str, base: Path) -> str:
@@ -164,8 +162,12 @@ class _Validation:
     problems: list[str] = field(default_factory=list)
     produced: dict[str, str] = field(default_factory=dict)  # kind → latest stage name producing it
     producers: dict[str, tuple[str, ...]] = field(default_factory=dict)  # stage name → kinds it produces
+    overridden: dict[tuple, str] = field(default_factory=dict)  # config path → the --set item that set it
 
     def where(self, *path: Any) -> str:
+        for at, item in self.overridden.items():
+            if path[:len(at)] == at:
+                return f"--set {item}"
         line = self.lines.get(*path)
         return f"{self.source}:{line}" if line is not None and self.source != "<dict>" else self.source
 
@@ -193,6 +195,7 @@ def _resolve_dirs(v: _Validation, data: dict, base: Path, output_dir: str | Path
         v.problem(("output_dir",), f"'output_dir' must be a path (got {out_value!r})")
         out_value = "out"
     out_dir = Path(_resolve(str(out_value), Path.cwd() if output_dir is not None else base))
+    check_output_dir(v.problem, out_dir)
     cache_value = cache_dir if cache_dir is not None else data.get("cache_dir")
     cache_path = None
     if cache_value is not None:
@@ -223,6 +226,10 @@ def _stage_identity(v: _Validation, i: int, entry: Any) -> tuple[StageSpec, str,
     name = entry.get("name", stage_type)
     if not isinstance(name, str) or not name:
         v.problem(("stages", i, "name"), f"{label} '{stage_type}': 'name' must be a string")
+        name = stage_type
+    elif not STAGE_NAME.fullmatch(name):
+        v.problem(("stages", i, "name"), f"{label} '{stage_type}': 'name' must be identifiers joined by dots "
+                                         f"(letters, digits, '_', '-'; no '/' or '..'), got {name!r}")
         name = stage_type
     enabled = entry.get("enabled", True)
     if not isinstance(enabled, bool):
@@ -262,7 +269,7 @@ def _validate_params(v: _Validation, i: int, entry: dict, spec: StageSpec, prefi
         validated = model(**_resolved_params(model, params, base, out_dir))
     except ValidationError as exc:
         for err in exc.errors():
-            fieldname, msg = _format_pydantic_error(err, model)
+            fieldname, msg = format_pydantic_error(err, model)
             at = ("stages", i, "params", fieldname) if fieldname else ("stages", i, "params")
             pname = f": param '{fieldname}'" if fieldname and err.get("type") != "extra_forbidden" else ""
             v.problem(at, f"{prefix}{pname}: {msg}")
@@ -270,21 +277,10 @@ def _validate_params(v: _Validation, i: int, entry: dict, spec: StageSpec, prefi
     except TypeError as exc:  # e.g. a non-string key
         v.problem(("stages", i, "params"), f"{prefix}: {exc}")
         return None
+    check_finite(v.problem, i, validated, prefix)
     if check_files:
-        _check_input_files(v, i, validated, prefix)
+        check_input_files(v.problem, i, validated, prefix)
     return validated
-
-
-def _check_input_files(v: _Validation, i: int, params: StageParams, prefix: str) -> None:
-    model = type(params)
-    for fname in model.model_fields:
-        value = getattr(params, fname)
-        role = path_role(model, fname)
-        if role == "input" and value is not None and not Path(value).is_file():
-            v.problem(("stages", i, "params", fname), f"{prefix}: param '{fname}': input file not found: {value}")
-        elif role == "input_location" and value is not None and not Path(value).exists():
-            v.problem(("stages", i, "params", fname), f"{prefix}: param '{fname}': input file or folder not "
-                                                      f"found: {value}")
 
 
 def _explicit_inputs(v: _Validation, i: int, wiring: dict, spec: StageSpec, prefix: str
@@ -340,15 +336,19 @@ def _wire_inputs(v: _Validation, i: int, entry: dict, spec: StageSpec, prefix: s
 
 def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path | None = None,
                     text: str | None = None, check_files: bool = True,
-                    output_dir: str | Path | None = None, cache_dir: str | Path | None = None
-                    ) -> PipelineConfig:
-    """Validate a raw config mapping; raise ConfigError listing every problem, one per line."""
+                    output_dir: str | Path | None = None, cache_dir: str | Path | None = None,
+                    overridden: dict[tuple, str] | None = None) -> PipelineConfig:
+    """Validate a raw config mapping; raise ConfigError listing every problem, one per line.
+
+    ``overridden`` maps the config paths that ``--set`` items set to the items, which their errors name.
+    """
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: a config must be a mapping with a 'stages' list")
-    v = _Validation(source, _Lines(text), all_stages())
+    v = _Validation(source, _Lines(text), all_stages(), overridden=dict(overridden or {}))
     raw_stages = _check_top_level(v, data)
     out_dir, cache_path = _resolve_dirs(v, data, base, output_dir, cache_dir)
+    max_memory, allow_outside, description = run_settings(v.problem, data)
     validated: list[StageConfig] = []
     for i, entry in enumerate(raw_stages):
         identity = _stage_identity(v, i, entry)
@@ -366,11 +366,11 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
             v.produced[kind] = name
         if params is not None:
             validated.append(StageConfig(i, name, spec, params, inputs, input_kinds))
+    check_output_paths(v.problem, validated, out_dir, allow_outside)
     if v.problems:
         raise ConfigError("\n".join(v.problems))
-    description = data.get("description", "")
-    return PipelineConfig(source, base, out_dir, cache_path, tuple(validated),
-                          description if isinstance(description, str) else "", data)
+    return PipelineConfig(source, base, out_dir, cache_path, tuple(validated), description, data,
+                          max_memory=max_memory, allow_outside_output=allow_outside)
 
 
 def load_config(config: str | Path | dict, *, overrides: list[str] | tuple[str, ...] = (),
@@ -382,7 +382,8 @@ def load_config(config: str | Path | dict, *, overrides: list[str] | tuple[str, 
     else:
         data, text = read_config_file(config)
         source, base = str(config), Path(config).resolve().parent
+    overridden: dict[tuple, str] = {}
     if overrides:
-        data = apply_overrides(data, overrides)
+        data, overridden = _apply_overrides(data, overrides)
     return validate_config(data, source=source, base_dir=base, text=text, check_files=check_files,
-                           output_dir=output_dir, cache_dir=cache_dir)
+                           output_dir=output_dir, cache_dir=cache_dir, overridden=overridden)

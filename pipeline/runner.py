@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 import warnings
@@ -10,9 +11,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from stages.memory import memory_limit
+
 from .cache import Cache, default_cache_dir, key_material, stage_key
 from .config import PipelineConfig, StageConfig, load_config
 from .errors import StageError, as_stage_error
+from .memory_guard import check_grid_memory
+from .registry import path_role
+from .staging import Staging, disk_error
 
 
 @dataclass
@@ -80,6 +86,7 @@ def run_stage(sc: StageConfig, outputs: dict[str, dict[str, Any]], keys: dict[st
             return result, "cached", key
     inputs = {kind: outputs[src][sc.input_kinds.get(kind, kind)] for kind, src in sc.inputs.items()}
     try:
+        check_grid_memory(spec.name, sc.params, inputs)  # refuse a grid that would not fit, before allocating it
         result = spec.run(inputs, sc.params)
     except Exception as exc:
         error = as_stage_error(sc.name, exc)
@@ -99,9 +106,40 @@ def run_stage(sc: StageConfig, outputs: dict[str, dict[str, Any]], keys: dict[st
     return result, "computed", key
 
 
+def _read_files(config: PipelineConfig) -> set[str]:
+    """Every file the run reads (input params and the files stages declare), resolved."""
+    read: set[str] = set()
+    for sc in config.stages:
+        model = type(sc.params)
+        for fname in model.model_fields:
+            value = getattr(sc.params, fname)
+            if value is not None and path_role(model, fname) in ("input", "input_location"):
+                read.add(os.path.realpath(value))
+        if sc.spec.reads is not None:
+            read.update(os.path.realpath(p) for p in sc.spec.reads(sc.params))
+    return read
+
+
 def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool = True,
                  echo: Callable[[str], None] | None = print) -> RunResult:
-    """Run ``config``. ``force`` recomputes every stage (and refreshes the cache)."""
+    """Run ``config``. ``force`` recomputes every stage (and refreshes the cache).
+
+    All or nothing: the sinks write into a staging folder inside ``output_dir``, moved into place when every
+    stage succeeded; a failed run leaves none of its files. Grids are refused above ``config.max_memory``.
+    """
+    staging = Staging(config.output_dir)
+    try:
+        with memory_limit(config.max_memory):
+            result = _run_stages(config, staging, force=force, use_cache=use_cache, echo=echo)
+        staging.commit(_read_files(config))
+    except BaseException:
+        staging.abort()
+        raise
+    return result
+
+
+def _run_stages(config: PipelineConfig, staging: Staging, *, force: bool, use_cache: bool,
+                echo: Callable[[str], None] | None) -> RunResult:
     cache = Cache(config.cache_dir or default_cache_dir()) if use_cache else None
     outputs: dict[str, dict[str, Any]] = {}
     keys: dict[str, str] = {}
@@ -112,7 +150,12 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
         echo(f"cloudgrid: {config.source} → {config.output_dir}")
     for position, sc in enumerate(config.stages, 1):
         start = time.perf_counter()
-        result, status, key = run_stage(sc, outputs, keys, cache, force=force)
+        staged = staging.redirect(sc)
+        try:
+            result, status, key = run_stage(staged, outputs, keys, cache, force=force)
+        except OSError as exc:  # a full disk, a read-only folder, a folder where a file should be
+            raise disk_error(staged, exc, staging) from None
+        result = staging.final_result(result)
         seconds = time.perf_counter() - start
         report = dict(result.get("report") or {})
         if sc.spec.sink and "files" in result:

@@ -19,10 +19,17 @@ def fixed_geometry(x_min: float, x_max: float, y_min: float, y_max: float, resol
     >>> (g.width, g.height)
     (4, 2)
     """
+    if not all(math.isfinite(v) for v in (x_min, x_max, y_min, y_max, resolution)) or not resolution > 0:
+        raise ValueError(f"extent x[{x_min:.3g}, {x_max:.3g}] y[{y_min:.3g}, {y_max:.3g}] at resolution "
+                         f"{resolution:.3g}: every bound must be finite and the resolution > 0")
     if not (x_max > x_min and y_max > y_min):
         raise ValueError(f"empty extent x[{x_min}, {x_max}] y[{y_min}, {y_max}]")
-    width = max(1, math.ceil((x_max - x_min) / resolution - 1e-9))
-    height = max(1, math.ceil((y_max - y_min) / resolution - 1e-9))
+    w_cells, h_cells = (x_max - x_min) / resolution, (y_max - y_min) / resolution
+    if not (math.isfinite(w_cells) and math.isfinite(h_cells)) or w_cells * h_cells > MAX_CELLS * 1e3:
+        raise ValueError(f"extent x[{x_min:.3g}, {x_max:.3g}] y[{y_min:.3g}, {y_max:.3g}] at resolution "
+                         f"{resolution:.3g} is {w_cells:.3g} x {h_cells:.3g} cells, far too many to allocate")
+    width = max(1, math.ceil(w_cells - 1e-9))
+    height = max(1, math.ceil(h_cells - 1e-9))
     return GridGeometry(float(x_min), float(y_min), float(resolution), int(width), int(height))
 
 
@@ -35,7 +42,10 @@ def auto_geometry(xy: np.ndarray, resolution: float, padding: float) -> GridGeom
     """
     if xy.size == 0:
         raise ValueError("no points to take the bounds of")
-    lo = np.floor((xy.min(axis=0) - padding) / resolution) * resolution
-    hi = np.ceil((xy.max(axis=0) + padding) / resolution) * resolution
-    hi = np.maximum(hi, lo + resolution)
-    return fixed_geometry(lo[0], hi[0], lo[1], hi[1], resolution)
+    if not np.isfinite(xy).all():
+        raise ValueError("non-finite coordinates (NaN or inf) in the points the extent is taken from")
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e308 bounds overflow: fixed_geometry names them
+        lo = np.floor((xy.min(axis=0) - padding) / resolution) * resolution
+        hi = np.ceil((xy.max(axis=0) + padding) / resolution) * resolution
+        hi = np.maximum(hi, lo + resolution)
+        return fixed_geometry(lo[0], hi[0], lo[1], hi[1], resolution)

@@ -13,7 +13,7 @@ from ..model import OBSTACLE, PointMap, sort_observations
 from ..progress import ProgressCallback
 from ..transform.visibility import frustum_visibility
 from .pointcloud import read_point_cloud
-from .text import read_ragged_table
+from .text import read_bytes, read_ragged_table
 from .trajectory import match_timestamps, read_trajectory
 
 
@@ -61,6 +61,12 @@ def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, n
     return points, obs_point, obs_time, lines
 
 
+def _ends_mid_line(path: str | Path) -> bool:
+    """True when the file's (decompressed) content does not end with a newline (read only when asked)."""
+    data = read_bytes(path)
+    return bool(data) and not data.endswith(b"\n")
+
+
 def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, trajectory_format: str = "auto",
                       times_path: str | Path | None = None, timestamp_tolerance: float = 1e-4,
                       up: str = "-y", units: str = "slam") -> tuple[PointMap, dict]:
@@ -94,9 +100,12 @@ def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, traject
         ``unobserved_points`` (points left with no observer).
     """
     times, positions, rotations = read_trajectory(trajectory, trajectory_format, times_path)
-    points, obs_point, obs_time, _ = read_orbslam_map_points(map_points)
+    points, obs_point, obs_time, lines = read_orbslam_map_points(map_points)
     obs_frame = match_timestamps(obs_time, times, timestamp_tolerance)
     culled = obs_frame < 0
+    if culled.size and culled[-1] and _ends_mid_line(map_points):
+        raise InputFileError(map_points, "the file ends without a newline inside a timestamp that matches no "
+                                         "keyframe: is it truncated?", int(lines[-1]))
     obs_frame, obs_point = sort_observations(obs_frame[~culled], obs_point[~culled])
     # a point listed twice for one keyframe is one observation
     if obs_frame.size:

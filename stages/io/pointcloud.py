@@ -8,12 +8,137 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError
-from .text import parse_ragged, read_bytes
+from ..memory import MemoryLimitError, check_memory
+from .text import parse_ragged, read_bytes, read_ragged_table
 
 _OBJ_VERTEX = re.compile(rb"(?m)^[ \t]*v[ \t]+([^\n]*)")
 
 # the suffixes read_point_cloud hands to Open3D
 _OPEN3D_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+#: bytes Open3D and this reader hold per point while reading (Open3D's copy + the float64 result)
+_BYTES_PER_POINT = 48
+
+
+def _header(path: Path, end: bytes) -> tuple[list[str], int]:
+    """The header lines of a PLY / PCD file up to the line starting with ``end``, and its byte length."""
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    lines, pos = [], 0
+    while True:
+        nl = head.find(b"\n", pos)
+        if nl < 0:
+            raise InputFileError(path, f"no '{end.decode()}' line in the first 64 kB: a damaged header")
+        line = head[pos:nl].decode("ascii", errors="replace").strip()
+        lines.append(line)
+        pos = nl + 1
+        if line.encode().startswith(end):
+            return lines, pos
+
+
+def _declared_points(path: Path, count: str, line: int) -> int:
+    """The point count a header declares, checked against the memory limit before anything is read."""
+    try:
+        n = int(count)
+    except ValueError:
+        raise InputFileError(path, f"point count {count!r} is not an integer", line) from None
+    if n < 0:
+        raise InputFileError(path, f"negative point count {n}", line)
+    try:
+        check_memory(n * _BYTES_PER_POINT, f"reading the {n} points the header declares",
+                     "is the header damaged? else crop or split the cloud")
+    except MemoryLimitError as exc:
+        raise InputFileError(path, str(exc), line) from None
+    return n
+
+
+def _check_ply(path: Path) -> int:
+    """Check a PLY file against its header (declared vertices present, ASCII rows numeric and finite);
+    returns the declared vertex count.
+    """
+    lines, header_bytes = _header(path, b"end_header")
+    if not lines or lines[0] != "ply":
+        raise InputFileError(path, "not a PLY file (no 'ply' on the first line)", 1)
+    fmt = next((ln.split()[1] for ln in lines if ln.startswith("format ") and len(ln.split()) > 1), None)
+    elements: list[list] = []  # [name, count, [property types], line]
+    for k, ln in enumerate(lines, 1):
+        words = ln.split()
+        if words[:1] == ["element"] and len(words) == 3:
+            elements.append([words[1], words[2], [], k])
+        elif words[:1] == ["property"] and elements and len(words) >= 3:
+            elements[-1][2].append(words[1] if words[1] != "list" else "list")
+    vertex = next((e for e in elements if e[0] == "vertex"), None)
+    if vertex is None:
+        raise InputFileError(path, "the PLY header declares no 'element vertex'")
+    n = _declared_points(path, vertex[1], vertex[3])
+    first = elements[0] is vertex
+    if fmt in ("binary_little_endian", "binary_big_endian") and first and "list" not in vertex[2]:
+        need = n * sum(_PLY_SIZES.get(t, 0) for t in vertex[2])
+        have = path.stat().st_size - header_bytes
+        if have < need:
+            raise InputFileError(path, f"truncated: the header declares {n} vertices ({need} bytes) but only "
+                                       f"{have} bytes follow it", vertex[3])
+    elif fmt == "ascii" and first and n:
+        _check_ascii_rows(path, header_bytes, len(lines), n, len(vertex[2]))
+    return n
+
+
+def _check_ascii_rows(path: Path, header_bytes: int, header_lines: int, n: int, width: int) -> None:
+    """The first ``n`` rows after an ASCII PLY header each hold ``width`` finite numbers."""
+    body = path.read_bytes()[header_bytes:]
+    try:
+        values, counts, rows = parse_ragged(body, path)
+    except InputFileError as exc:  # its line counts from the end of the header
+        raise InputFileError(path, exc.message, header_lines + (exc.line or 0)) from None
+    if len(counts) < n:
+        raise InputFileError(path, f"truncated: the header declares {n} vertices, found {len(counts)} rows",
+                             header_lines + (int(rows[-1]) if len(rows) else 0))
+    bad = np.flatnonzero(counts[:n] != width)
+    if bad.size:
+        k = int(bad[0])
+        raise InputFileError(path, f"expected {width} values per vertex, found {counts[k]}",
+                             header_lines + int(rows[k]))
+    starts = np.concatenate([[0], np.cumsum(counts[:n])[:-1]])
+    xyz = values[starts[:, None] + np.arange(min(3, width))]
+    finite = np.isfinite(xyz).all(axis=1)
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        raise InputFileError(path, "non-finite vertex coordinate (NaN or inf)", header_lines + int(rows[k]))
+
+
+def _check_pcd(path: Path) -> int:
+    """The point count a PCD header declares (``POINTS``), checked against the memory limit."""
+    lines, _ = _header(path, b"DATA")
+    for k, ln in enumerate(lines, 1):
+        words = ln.split()
+        if words[:1] == ["POINTS"] and len(words) == 2:
+            return _declared_points(path, words[1], k)
+    raise InputFileError(path, "the PCD header has no POINTS line")
+
+
+def _check_xyz(path: Path) -> int:
+    """Every row of an XYZ-like text cloud holds the same number (>= 3) of numbers; returns the row count."""
+    _, counts, lines = read_ragged_table(path)
+    if counts.size == 0:
+        raise InputFileError(path, "no points could be read (empty file)")
+    width = int(counts[0])
+    bad = np.flatnonzero((counts != width) | (counts < 3))
+    if bad.size:
+        k = int(bad[0])
+        raise InputFileError(path, f"expected {max(width, 3)} numbers per point, found {counts[k]}", int(lines[k]))
+    return len(counts)
+
+
+def _declared_count(path: Path, suffix: str) -> int | None:
+    """How many points the file says it holds (None: the format does not say), checking it first."""
+    if suffix == ".ply":
+        return _check_ply(path)
+    if suffix == ".pcd":
+        return _check_pcd(path)
+    if suffix in (".xyz", ".xyzn", ".xyzrgb"):
+        return _check_xyz(path)
+    return None
 
 
 def read_obj_vertices(path: str | Path) -> np.ndarray:
@@ -85,7 +210,11 @@ def read_point_cloud(path: str | Path) -> np.ndarray:
     if suffix == ".obj":
         points = read_obj_vertices(path)
     elif suffix in _OPEN3D_SUFFIXES:
+        declared = _declared_count(path, suffix)
         points = np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64)
+        if declared is not None and len(points) != declared:
+            raise InputFileError(path, f"truncated or malformed: read {len(points)} of the {declared} points "
+                                       "the file declares")
     else:
         raise InputFileError(path, f"unsupported point cloud format {suffix!r} "
                                    "(expected .ply, .pcd, .xyz, .xyzn, .xyzrgb, .pts or .obj)")
