@@ -22,6 +22,9 @@ class CompareParams(StageParams):
                                      description="common cell size (default: the coarser of the two maps')")
     image_motion: Literal["euclidean", "affine"] = param("euclidean", description="ECC motion model (image)")
     estimate_scale: bool = param(True, description="similarity: estimate the scale (monocular maps)")
+    image_scale: Literal["fixed", "search"] = param(
+        "fixed", description="image: fixed: the maps share their units; search: find the scale too (a reference "
+                             "picture of unknown resolution, load.reference_image); reports align_ref_pixel_size")
     tolerance: int = param(1, unit="cells", ge=0, le=50,
                            description="slack of precision/recall/f1_within: an obstacle found within this many "
                                        "cells (Chebyshev) counts")
@@ -37,7 +40,8 @@ def run_compare(inputs: dict, params: CompareParams) -> dict:
     try:
         comparison = compare_maps(inputs["ternary"], inputs["reference"], align=params.align,
                                   resolution=params.resolution, image_motion=params.image_motion,
-                                  estimate_scale=params.estimate_scale, tolerance=params.tolerance)
+                                  estimate_scale=params.estimate_scale, tolerance=params.tolerance,
+                                  image_scale=params.image_scale)
     except ValueError as exc:
         empty = "no known cells" in str(exc)
         raise ValueError(str(exc) if empty else f"param 'align' ({params.align}): {exc}") from None

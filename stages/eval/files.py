@@ -136,10 +136,30 @@ def write_comparison(comparison: Comparison, metrics_path: str | Path, overlay_p
     return metrics_path, overlay_path
 
 
-def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, output_dir: str | Path = ".",
-                      align: Literal["none", "similarity", "image"] = "none", resolution: float | None = None,
-                      image_motion: Literal["euclidean", "affine"] = "euclidean",
-                      estimate_scale: bool = True, nav2: str = "jazzy") -> tuple[Comparison, Path, Path]:
+def _read_reference(ref_yaml: str | Path, ref_picture: dict | None, align: str, nav2: str):
+    """The reference of :func:`compare_map_files`: a map_server map, or a picture read by grey level."""
+    from ..io.map_image import read_map_image
+    from ..io.map_reader import read_map_server, read_map_trajectory
+
+    if ref_picture is None:
+        xy = read_map_trajectory(ref_yaml) if align == "similarity" else None
+        return read_map_server(ref_yaml, frame_xy=xy, nav2=nav2), xy
+    if align == "similarity":
+        raise InputFileError(ref_yaml, "--align similarity needs the reference's trajectory, and a map picture "
+                                       "carries none: use --align image")
+    try:
+        return read_map_image(ref_yaml, **ref_picture), None
+    except InputFileError:
+        raise
+    except ValueError as exc:
+        raise InputFileError(ref_yaml, str(exc)) from None
+
+
+def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, ref_picture: dict | None = None,
+                      output_dir: str | Path = ".", align: Literal["none", "similarity", "image"] = "none",
+                      resolution: float | None = None, image_motion: Literal["euclidean", "affine"] = "euclidean",
+                      estimate_scale: bool = True, nav2: str = "jazzy", tolerance: int = 1,
+                      image_scale: Literal["fixed", "search"] = "fixed") -> tuple[Comparison, Path, Path]:
     """``cloudgrid compare``: read two map_server maps, compare them, write ``<map>_vs_<ref>.{json,png}``.
 
     With ``align="similarity"`` each map's trajectory is read from the NPZ beside its YAML
@@ -148,10 +168,14 @@ def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, output_dir:
     Parameters
     ----------
     map_yaml, ref_yaml : path
-        map_server YAML files of the map and of the reference.
+        map_server YAML files of the map and of the reference (or the reference's picture, with
+        ``ref_picture``).
+    ref_picture : dict, optional
+        ``ref_yaml`` is a map picture without a YAML: keyword arguments of
+        :func:`stages.io.map_image.read_map_image` (``resolution``, ``occupied_max``, ``free_min``).
     output_dir : path
         Where the JSON and the PNG are written.
-    align, resolution, image_motion, estimate_scale
+    align, resolution, image_motion, estimate_scale, tolerance, image_scale
         As :func:`~stages.eval.metrics.compare_maps`.
     nav2 : {"jazzy", "humble"}
         The Nav2 loader the maps are read with (:func:`stages.io.map_reader.read_map_server`).
@@ -171,9 +195,12 @@ def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, output_dir:
     from ..io.map_reader import read_map_server, read_map_trajectory
 
     grids = []
-    for path in (map_yaml, ref_yaml):
-        xy = read_map_trajectory(path) if align == "similarity" else None
-        grid = read_map_server(path, frame_xy=xy, nav2=nav2)
+    for i, path in enumerate((map_yaml, ref_yaml)):
+        if i == 0:
+            xy = read_map_trajectory(path) if align == "similarity" else None
+            grid = read_map_server(path, frame_xy=xy, nav2=nav2)
+        else:
+            grid, xy = _read_reference(path, ref_picture, align, nav2)
         if not (grid.cells != UNKNOWN).any():
             raise InputFileError(path, "the map has no known cells (every cell is unknown): nothing to compare")
         if align == "similarity" and xy is None:
@@ -183,7 +210,8 @@ def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, output_dir:
         grids.append(grid)
     try:
         comparison = compare_maps(grids[0], grids[1], align=align, resolution=resolution,
-                                  image_motion=image_motion, estimate_scale=estimate_scale)
+                                  image_motion=image_motion, estimate_scale=estimate_scale, tolerance=tolerance,
+                                  image_scale=image_scale)
     except ValueError as exc:
         raise InputFileError(f"{map_yaml} vs {ref_yaml}", f"--align {align}: {exc}") from None
     stem = f"{Path(map_yaml).stem}_vs_{Path(ref_yaml).stem}"

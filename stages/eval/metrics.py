@@ -183,8 +183,16 @@ class Comparison:
 
 
 def _alignment(map_grid: TernaryGrid, reference: TernaryGrid, align: str, resolution: float | None,
-               image_motion: str, estimate_scale: bool) -> tuple[np.ndarray, dict]:
+               image_motion: str, estimate_scale: bool, image_scale: str) -> tuple[np.ndarray, dict]:
     """The transform map → reference of the ``align`` method, and what the method found."""
+    if image_scale not in ("fixed", "search"):
+        raise ValueError(f"unknown image_scale {image_scale!r} (expected 'fixed' or 'search')")
+    if image_scale == "search" and align != "image":
+        raise ValueError(f"image_scale 'search' needs align 'image' (got {align!r})")
+    if align == "image" and image_scale == "search":
+        from .scale_search import align_by_image_scale
+
+        return align_by_image_scale(map_grid, reference, motion=image_motion)
     if align == "none":
         return np.eye(3), {}
     if align == "similarity":
@@ -208,7 +216,7 @@ def _no_overlap(align: str, corners: np.ndarray, ref_lo: np.ndarray, ref_hi: np.
 def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
                  align: Literal["none", "similarity", "image"] = "none", resolution: float | None = None,
                  image_motion: Literal["euclidean", "affine"] = "euclidean", estimate_scale: bool = True,
-                 tolerance: int = 1) -> Comparison:
+                 tolerance: int = 1, image_scale: Literal["fixed", "search"] = "fixed") -> Comparison:
     """Align ``map_grid`` to ``reference``, resample both onto one lattice and score the map.
 
     Parameters
@@ -228,6 +236,10 @@ def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
         Estimate the scale (``align="similarity"``; False: a rigid transform).
     tolerance : int
         Cells of slack of the ``*_within`` occupied scores (:func:`safety_metrics`).
+    image_scale : {"fixed", "search"}
+        ``align="image"``: ``fixed``: the maps share their units; ``search``: find the scale too
+        (:func:`~stages.eval.scale_search.align_by_image_scale`; a published picture of unknown
+        resolution).
 
     Returns
     -------
@@ -243,7 +255,8 @@ def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
     for name, grid in (("the map", map_grid), ("the reference", reference)):
         if not (grid.cells != UNKNOWN).any():
             raise ValueError(f"{name} has no known cells (every cell is unknown): nothing to compare")
-    transform, alignment = _alignment(map_grid, reference, align, resolution, image_motion, estimate_scale)
+    transform, alignment = _alignment(map_grid, reference, align, resolution, image_motion, estimate_scale,
+                                      image_scale)
     alignment = {"method": align, **alignment}
     mg, rg = map_grid.geometry, reference.geometry
     res = resolution or max(rg.resolution, mg.resolution * transform_scale(transform))
@@ -277,7 +290,7 @@ def metrics_report(comparison: Comparison) -> dict:
         ``align_score``, ``align_rmse`` where the alignment found them.
     """
     report = {k: round(float(comparison.metrics[k]), 4) for k in REPORTED_METRICS}
-    for key in ("scale", "rotation_deg", "score", "rmse"):
+    for key in ("scale", "rotation_deg", "score", "rmse", "ref_pixel_size"):
         if key in comparison.alignment:
             report[f"align_{key}"] = round(float(comparison.alignment[key]), 4)
     return report
