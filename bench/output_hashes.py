@@ -23,6 +23,11 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _is_batch_file(path: Path) -> bool:
+    """Batch files (``runs:``, for ``cloudgrid batch``) live in configs/ too; they are not pipelines."""
+    return any(line.startswith("runs:") for line in path.read_text().splitlines())
+
+
 def run_one(args: list[str], out: Path, cache: Path) -> tuple[int, str]:
     cmd = [sys.executable, "-m", "pipeline.cli", *args, "-o", str(out), "--cache-dir", str(cache)]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
@@ -34,8 +39,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", help="also write the table here (TSV)")
     opts = parser.parse_args()
-    jobs = [("demo", ["run"])] + [(p.stem, ["run", str(p.relative_to(ROOT))])
-                                   for p in sorted((ROOT / "configs").glob("*.yaml"))]
+    configs = [p for p in sorted((ROOT / "configs").glob("*.yaml")) if not _is_batch_file(p)]
+    jobs = [("demo", ["run"])] + [(p.stem, ["run", str(p.relative_to(ROOT))]) for p in configs]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, args in jobs:

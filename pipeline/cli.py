@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_demo = sub.add_parser("demo", help="run the embedded default on a generated scene")
     _add_run_options(p_demo)
     p_demo.add_argument("--force", action="store_true", help="recompute every stage")
+    from .batch_cli import add_parser as add_batch_parser
+
+    add_batch_parser(sub)
     return parser
 
 
@@ -192,8 +195,14 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _batch(args: argparse.Namespace) -> int:
+    from .batch_cli import run as run_batch_command
+
+    return run_batch_command(args)
+
+
 COMMANDS = {"stages": lambda args: print_stages(args.name, markdown=args.markdown), "validate": _validate,
-            "online": _online, "compare": _compare, "run": _run, "demo": _run}
+            "online": _online, "compare": _compare, "run": _run, "demo": _run, "batch": _batch}
 
 
 def main(argv: list[str] | None = None) -> int:
