@@ -152,3 +152,29 @@ def test_ground_means_near_the_floor_a_table_top_in_the_band_stays_an_obstacle()
     classes = out["cloud"].point_class
     assert (classes[:len(floor)] == GROUND).all() and (classes[len(floor):] == OBSTACLE).all()
     assert out["report"]["horizontal_kept_obstacle"] == len(table)
+
+
+def test_orbslam_max_range_default_is_derived_from_the_keyframe_spacing_and_reported(tmp_path):
+    from stages.io.orbslam import default_max_range, load_trajectory_and_cloud
+
+    positions = np.column_stack([np.arange(20) * 0.1, np.zeros(20), np.zeros(20)])
+    assert default_max_range(positions, np.array([[0.0, 0, 0], [50, 0, 0]])) == pytest.approx(1.0)
+    assert default_max_range(positions, np.array([[0.0, 0, 0], [0.5, 0, 0]])) == pytest.approx(0.5)  # the diagonal
+    with pytest.raises(ValueError, match="max_range"):
+        default_max_range(positions[:1], np.zeros((0, 3)))
+    traj = tmp_path / "traj.txt"
+    traj.write_text("".join(f"{i} {x} 0 0 0 0 0 1\n" for i, x in enumerate(positions[:, 0])))
+    cloud = tmp_path / "cloud.xyz"
+    cloud.write_text("".join(f"{x} 0 {z}\n" for x in np.arange(0, 3, 0.1) for z in (0.5, 5.0)))  # ahead (+z)
+    _, report = load_trajectory_and_cloud(traj, cloud, trajectory_format="tum")
+    assert report["max_range"] == pytest.approx(1.0) and report["max_range_rule"].startswith("10 x")
+    near, _ = load_trajectory_and_cloud(traj, cloud, trajectory_format="tum")
+    far, given = load_trajectory_and_cloud(traj, cloud, trajectory_format="tum", max_range=30.0)
+    assert given["max_range_rule"] == "given" and far.n_observations > near.n_observations
+    import stages.io.orbslam as orbslam_io
+
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(orbslam_io, "MANY_OBSERVATIONS", 10)
+    with pytest.warns(UserWarning, match="lower 'max_range'"):
+        load_trajectory_and_cloud(traj, cloud, trajectory_format="tum", max_range=30.0)
+    monkey.undo()

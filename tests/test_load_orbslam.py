@@ -177,7 +177,7 @@ def test_load_trajectory_and_cloud_open3d_files(tmp_path, suffix):
     np.testing.assert_allclose(cloud.points, FRUSTUM_POINTS, atol=1e-6)
     assert pairs(cloud) == EXPECTED_FRUSTUM
     assert report == {"keyframes": 2, "map_points": len(FRUSTUM_POINTS), "observations": 4,
-                      "unobserved_points": len(FRUSTUM_POINTS) - 4}
+                      "unobserved_points": len(FRUSTUM_POINTS) - 4, "max_range": 10.0, "max_range_rule": "given"}
 
 
 def test_load_trajectory_and_cloud_vertex_only_obj(tmp_path):

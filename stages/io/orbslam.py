@@ -4,6 +4,7 @@ point cloud whose observations are estimated from the keyframes' frustums.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -129,7 +130,7 @@ def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, traject
 def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, trajectory_format: str = "auto",
                               times_path: str | Path | None = None, up: str = "-y", units: str = "slam",
                               fov_x_deg: float = 90.0, fov_y_deg: float = 70.0, min_range: float = 0.1,
-                              max_range: float = 30.0, progress: ProgressCallback | None = None
+                              max_range: float | None = None, progress: ProgressCallback | None = None
                               ) -> tuple[PointMap, dict]:
     """Load a plain trajectory plus a point cloud without observations; visibility from camera frustums.
 
@@ -144,7 +145,7 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
     fov_x_deg, fov_y_deg : float
         Full field of view of the cameras, degrees.
     min_range, max_range : float
-        Visible distances from a camera, the cloud's units.
+        Visible distances from a camera, the cloud's units. ``max_range`` None: :func:`default_max_range`.
     progress : callable, optional
         ``progress(done, total, description)`` over the keyframes.
 
@@ -153,10 +154,21 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
     cloud : PointMap
         In the SLAM world frame; every point an OBSTACLE.
     report : dict
-        ``keyframes``, ``map_points``, ``observations``, ``unobserved_points``.
+        ``keyframes``, ``map_points``, ``observations``, ``unobserved_points``, and ``max_range`` (the
+        value in effect) with ``max_range_rule``.
+
+    Warns
+    -----
+    UserWarning
+        When more than :data:`MANY_OBSERVATIONS` observations come out (naming ``max_range``).
     """
     times, positions, rotations = read_trajectory(trajectory, trajectory_format, times_path)
     points = read_point_cloud(cloud)
+    rule = "given"
+    if max_range is None:
+        max_range, rule = default_max_range(positions, points), "10 x median keyframe spacing"
+    if not min_range < max_range:
+        raise ValueError(f"max_range ({max_range:.4g}) must be > min_range ({min_range})")
     obs_frame, obs_point = frustum_visibility(points, positions, rotations, fov_x_deg=fov_x_deg,
                                               fov_y_deg=fov_y_deg, min_range=min_range,
                                               max_range=max_range, progress=progress)
@@ -164,5 +176,48 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
     observed[obs_point] = True
     cloud_map = PointMap(times, positions, rotations, points, np.full(len(points), OBSTACLE, np.uint8),
                          obs_frame, obs_point, up=up, units=units)
+    if obs_frame.size > MANY_OBSERVATIONS:
+        warnings.warn(f"{obs_frame.size / 1e6:.1f} M observations from frustum visibility (max_range "
+                      f"{max_range:.4g}): ray casting them is slow and memory-hungry; lower 'max_range'",
+                      stacklevel=2)
     return cloud_map, {"keyframes": int(len(times)), "map_points": int(len(points)),
-                       "observations": int(obs_frame.size), "unobserved_points": int((~observed).sum())}
+                       "observations": int(obs_frame.size), "unobserved_points": int((~observed).sum()),
+                       "max_range": round(float(max_range), 6), "max_range_rule": rule}
+
+
+#: more observations than this get a warning naming ``max_range``
+MANY_OBSERVATIONS = 20_000_000
+
+
+def default_max_range(positions: np.ndarray, points: np.ndarray) -> float:
+    """Farthest visible distance for a trajectory + cloud without observations, from the data.
+
+    Ten times the median distance between consecutive keyframes (keyframes are spawned when the view has
+    changed enough, so their spacing tracks the scene's scale whatever the monocular scale is), and at
+    most the diagonal of the cloud's bounding box.
+
+    Parameters
+    ----------
+    positions : (F, 3) float
+        Keyframe positions.
+    points : (P, 3) float
+        The cloud.
+
+    Returns
+    -------
+    float
+        In the cloud's units.
+
+    Examples
+    --------
+    >>> default_max_range(np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]]), np.array([[0.0, 0, 0], [30, 0, 0]]))
+    1.0
+    """
+    steps = np.linalg.norm(np.diff(np.asarray(positions, np.float64), axis=0), axis=1)
+    steps = steps[steps > 0]
+    diagonal = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else np.inf
+    if steps.size == 0:
+        if not np.isfinite(diagonal) or diagonal <= 0:
+            raise ValueError("cannot derive max_range (one keyframe position, empty cloud); give 'max_range'")
+        return diagonal
+    return float(min(10.0 * np.median(steps), diagonal))

@@ -36,19 +36,21 @@ class OrbslamParams(StageParams):
     fov_x_deg: float = param(90.0, unit="deg", gt=0, lt=180, description="horizontal field of view (cloud only)")
     fov_y_deg: float = param(70.0, unit="deg", gt=0, lt=180, description="vertical field of view (cloud only)")
     min_range: float = param(0.1, unit="units", ge=0, description="nearest visible distance (cloud only)")
-    max_range: float = param(30.0, unit="units", gt=0, description="farthest visible distance (cloud only)")
+    max_range: float | None = param(None, unit="units", gt=0,
+                                    description="farthest visible distance (cloud only; default: 10 x the median "
+                                                "keyframe spacing, at most the cloud's diagonal)")
 
     @model_validator(mode="after")
     def _one_source(self) -> OrbslamParams:
         if (self.map_points is None) == (self.cloud is None):
             raise ValueError("give exactly one of 'map_points' (ORB-SLAM dump with observations) "
                              "or 'cloud' (point cloud, visibility estimated)")
-        if self.min_range >= self.max_range:
+        if self.max_range is not None and self.min_range >= self.max_range:
             raise ValueError(f"'min_range' ({self.min_range}) must be < 'max_range' ({self.max_range})")
         return self
 
 
-@stage("load.orbslam", version=1, params=OrbslamParams, outputs=("cloud",),
+@stage("load.orbslam", version=2, params=OrbslamParams, outputs=("cloud",),
        description="ORB-SLAM keyframes + map points (with observations, or a cloud and frustum visibility)")
 def run_orbslam(inputs: dict, params: OrbslamParams) -> dict:
     if params.map_points is not None:
