@@ -316,6 +316,12 @@ def test_the_depth_map_is_accurate_and_complete_on_the_observed_area(demo, capsy
               f"sparse map completeness {scores['sparse.map'][0]:.3f} accuracy {scores['sparse.map'][1]:.3f}")
     assert scores["depth.map"][0] >= 0.90 and scores["depth.map"][1] >= 0.95
     assert scores["sparse.map"][1] > 0.9  # the sparse map knows less, and what it knows is mostly free space
+    # the sparse map pinned (the demo is deterministic; printed values 0.861 / 0.969, so +-0.0015 holds them
+    # with rounding to spare): a change to p_free, the thresholds or the ray casting moves these (issue 16)
+    assert math.isclose(scores["sparse.map"][0], 0.861, abs_tol=0.0015), scores["sparse.map"]
+    assert math.isclose(scores["sparse.map"][1], 0.969, abs_tol=0.0015), scores["sparse.map"]
+    assert math.isclose(scores["depth.map"][0], 0.933, abs_tol=0.0015), scores["depth.map"]
+    assert math.isclose(scores["depth.map"][1], 0.967, abs_tol=0.0015), scores["depth.map"]
     out = demo.config.output_dir
     metrics = json.loads((out / "depth_vs_truth.json").read_text())
     assert math.isclose(metrics["metrics"]["accuracy"], scores["depth.map"][1], abs_tol=1e-3)

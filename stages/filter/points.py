@@ -74,6 +74,18 @@ def crop(cloud: PointMap, *, x_min: float = -np.inf, x_max: float = np.inf, y_mi
         The points inside the box, with their observations.
     report : dict
         ``points_before``, ``points_after``.
+
+    Examples
+    --------
+    The bounds are inclusive:
+
+    >>> from stages.model import PointMap
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None],
+    ...                  np.array([[0.25, 0.0, 0.0], [0.75, 0.0, 0.0], [1.0, 0.0, 0.0]]), np.zeros(3, np.uint8),
+    ...                  np.zeros(3, np.int32), np.arange(3, dtype=np.int32))
+    >>> kept, report = crop(cloud, x_min=0.25, x_max=0.75)
+    >>> kept.points[:, 0].tolist(), report
+    ([0.25, 0.75], {'points_before': 3, 'points_after': 2})
     """
     p = cloud.points
     keep = ((p[:, 0] >= x_min) & (p[:, 0] <= x_max) & (p[:, 1] >= y_min) & (p[:, 1] <= y_max)
