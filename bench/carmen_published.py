@@ -37,7 +37,10 @@ def score_log(log: Path, out: Path) -> dict:
     picture = log.parent / f"{name}-corrected.png"
     reference = read_map_image(picture)
     start = time.perf_counter()
-    comparison = compare_maps(ternary, reference, align="image", image_scale="search")
+    try:
+        comparison = compare_maps(ternary, reference, align="image", image_scale="search")
+    except ValueError as exc:
+        return {"log": name, "failed": str(exc), "seconds": time.perf_counter() - start}
     seconds = time.perf_counter() - start
     m, a = comparison.metrics, comparison.alignment
     return {"log": name, **{k: float(m[k]) for k in COLUMNS}, "ref_pixel_size": a["ref_pixel_size"],
@@ -50,6 +53,9 @@ def markdown(rows: list[dict]) -> str:
             + " | ".join(COLUMNS) + " | compare s |")
     lines = [head, "|---" * (len(COLUMNS) + 6) + "|"]
     for r in rows:
+        if "failed" in r:
+            lines.append(f"| {r['log']} | failed: {r['failed']} |" + " |" * (len(COLUMNS) + 4))
+            continue
         cells = [r["log"], r["picture"], f"{r['ref_pixel_size']:.4f}", f"{r['rotation_deg']:.1f}",
                  f"{r['score']:.3f}", *(f"{r[k]:.3f}" for k in COLUMNS), f"{r['seconds']:.1f}"]
         lines.append("| " + " | ".join(cells) + " |")
@@ -69,6 +75,9 @@ def main() -> None:
     for log in logs:
         rows.append(score_log(log, args.out))
         r = rows[-1]
+        if "failed" in r:
+            print(f"{r['log']:<20} failed: {r['failed']}", flush=True)
+            continue
         print(f"{r['log']:<20} accuracy {r['accuracy']:.3f}  scale {r['ref_pixel_size']:.4f} m/px  "
               f"rotation {r['rotation_deg']:.1f}°  ECC {r['score']:.3f}  ({r['seconds']:.1f} s)", flush=True)
     print()

@@ -225,7 +225,7 @@ def align_by_image_scale(map_grid: TernaryGrid, reference: TernaryGrid, *, scale
             score, transform = results[int(np.argmax(scores))]
             scale = math.exp(_parabola_peak(np.log(fine), scores))
     motion_type = {"euclidean": cv2.MOTION_EUCLIDEAN, "affine": cv2.MOTION_AFFINE}[motion]
-    found = _ecc_at(maps, ref_lattice, ref_img, transform, scale, centre, motion_type, 100, 0.5)
+    found = _ecc_at(maps, ref_lattice, ref_img, transform, scale, centre, motion_type, 100, 1.0)
     if found is not None:
         score, transform = found
     if score < min_score:
