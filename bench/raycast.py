@@ -79,17 +79,18 @@ def bench_workload(wl: workloads.Workload, runs: int) -> list[tuple[str, float, 
             name = f"cloudgrid counters, {'local' if local else 'global'}, {threads} thread{'s' * (threads > 1)}"
             rows.append((name, wl.rays / t, cells / t))
     try:
-        from stages.logodds import cast_logodds, new_state
-        from stages.types import GridGeometry
+        from stages.grid import cast_logodds, new_state
+        from stages.model import GridGeometry
 
         geometry = GridGeometry(0.0, 0.0, wl.resolution, wl.width, wl.height)
 
         def logodds():
-            lo, stamp, cast = new_state(geometry, 0.0)
-            cast_logodds(wl.origin_cells, wl.indptr, wl.end_cells, kinds, logodds=lo, stamp=stamp, cast=cast)
+            lo, stamp, cast = new_state(geometry, 0.0, layout="packed32")
+            cast_logodds(wl.origin_cells, wl.indptr, wl.end_cells, kinds, logodds=lo, stamp=stamp, cast=cast,
+                         threads=1)
         logodds()
         t = _median_time(logodds, runs)
-        rows.append(("cloudgrid log-odds (serial)", wl.rays / t, cells / t))
+        rows.append(("cloudgrid log-odds (1 thread)", wl.rays / t, cells / t))
     except ImportError:
         pass
 

@@ -31,45 +31,21 @@ import numpy as np
 from ..model import IGNORED, GridGeometry, LaserScans, PointMap
 from ..progress import ProgressCallback, tracked
 from ..transform.scan import scan_endpoints
-from ._logodds_kernels import beam_kernel, logodds_kernel
+from ._logodds_kernels import beam_kernel, logodds_band, logodds_bands, trace_flags
 from .beams import beams_from_cloud, beams_from_scans, scan_beam_lengths
+from .counters import default_threads
 from .geometry import auto_geometry
+from .logodds_state import _flat_state, _row_bands, exact_in_float32, new_state
 
 #: the most cells a log-odds grid may have (16 bytes per cell of kernel state)
 LOGODDS_MAX_CELLS = 100_000_000
 
 
-def new_state(geometry: GridGeometry, l0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Make a fresh kernel state: log-odds (all ``l0``), the per-cell update stamp, the traced-beam stamp.
-
-    Parameters
-    ----------
-    geometry : GridGeometry
-        The grid.
-    l0 : float
-        The prior log-odds.
-
-    Returns
-    -------
-    logodds : (H, W) float64
-        All ``l0``.
-    stamp, cast : (H, W) int32
-        All -1.
-
-    Examples
-    --------
-    >>> logodds, stamp, cast = new_state(GridGeometry(0.0, 0.0, 1.0, 2, 1), 0.5)
-    >>> logodds.tolist(), stamp.tolist()
-    ([[0.5, 0.5]], [[-1, -1]])
-    """
-    shape = geometry.shape
-    return np.full(shape, l0, np.float64), np.full(shape, -1, np.int32), np.full(shape, -1, np.int32)
-
-
 def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.ndarray, end_kind: np.ndarray, *,
                  logodds: np.ndarray, stamp: np.ndarray, cast: np.ndarray, frame_offset: int = 0,
                  l_occ: float = 1.0, l_free: float = -1.0, l0: float = 0.0, half_alpha_cells: float = 1.0,
-                 l_min: float = -2.0, l_max: float = 3.5) -> tuple[int, int]:
+                 l_min: float = -2.0, l_max: float = 3.5, threads: int | None = 1,
+                 rows: tuple[int, int] | None = None) -> tuple[int, int]:
     """Ray-cast frames of beams into the log-odds grid ``logodds`` (updated in place).
 
     For frame ``f`` (beams ``indptr[f]:indptr[f + 1]``) from the sensor cell ``origin_cells[f]``:
@@ -81,9 +57,10 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
        nearer than ``distance − α/2`` (a return), or all of them including the end (``BEAM_FREE``).
 
     A cell takes at most one update per frame, the first (so occupied wins); updates add ``l_occ − l0``
-    or ``l_free − l0`` and clamp to ``[l_min, l_max]``. Frames are applied in order: with clamping the
-    result depends on the order, so the kernel is serial (it is memory-bound; a frame-parallel version
-    would change results, and a cell-partitioned one would have to trace every beam in every thread).
+    or ``l_free − l0`` and clamp to ``[l_min, l_max]``. Frames are applied in order (with clamping the
+    result depends on it). Threads split the grid into row bands (:func:`_row_bands`: equal estimated
+    work): every thread walks every beam in frame order but writes only its band, so each cell sees the
+    same updates in the same order as a serial run, and the result is identical for any thread count.
 
     Parameters
     ----------
@@ -95,10 +72,13 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
         End cell of each beam (may lie outside the grid; cells outside are skipped).
     end_kind : (E,) uint8
         ``BEAM_HIT`` or ``BEAM_FREE``.
-    logodds : (H, W) float64
-        The grid, modified in place; start from ``l0`` everywhere.
-    stamp, cast : (H, W) int32
-        Per-cell bookkeeping, start at -1 (:func:`new_state`); ``stamp >= 0`` marks cells ever updated.
+    logodds : (H, W) float64 or float32
+        The grid, modified in place; start from ``l0`` everywhere (:func:`new_state`, any layout).
+    stamp : (H, W) int
+        Per-cell stamp, start at -1; ``stamp >= 0`` marks cells ever updated.
+    cast : (H, W) int32
+        Traced-beam stamp (only skips identical beams of a frame); start at -1. Concurrent calls (``rows``)
+        need one each.
     frame_offset : int
         Index of frame 0 among all frames cast into this state (for casting in batches).
     l_occ, l_free, l0 : float
@@ -107,26 +87,44 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
         Half the obstacle thickness α, in cells.
     l_min, l_max : float
         Clamping bounds.
+    threads : int, optional
+        Row bands cast in parallel (None: :func:`~stages.grid.default_threads`).
+    rows : (int, int), optional
+        Update only the rows ``[lo, hi)`` (the counts are those of the band): for tiled schemes that run
+        one call per band concurrently on one state (each with its own ``cast``); the bands' union is
+        the same map as one call on all rows.
 
     Returns
     -------
     n_occupied, n_free : int
         Number of occupied and free updates made.
     """
-    origin_cells = np.ascontiguousarray(origin_cells, np.int64)
+    origin_cells = np.ascontiguousarray(origin_cells, np.int64).reshape(-1, 2)
     end_cells = np.ascontiguousarray(end_cells, np.int64).reshape(-1, 2)
     end_kind = np.ascontiguousarray(end_kind, np.uint8)
     indptr = np.ascontiguousarray(indptr, np.int64)
     if len(indptr) != len(origin_cells) + 1 or indptr[-1] != len(end_cells) or len(end_kind) != len(end_cells):
         raise ValueError("indptr does not match origin_cells / end_cells / end_kind")
-    if not (logodds.dtype == np.float64 and stamp.dtype == np.int32 and cast.dtype == np.int32
-            and logodds.shape == stamp.shape == cast.shape):
-        raise ValueError("logodds (float64), stamp and cast (int32) must be grids of one shape")
+    if not (cast.dtype == np.int32 and cast.shape == logodds.shape):
+        raise ValueError("cast must be an int32 grid of the shape of logodds")
     if not l_min <= l0 <= l_max:
         raise ValueError(f"need l_min <= l0 <= l_max (got {l_min}, {l0}, {l_max})")
-    n_occ, n_free = logodds_kernel(origin_cells, indptr, end_cells, end_kind, logodds, stamp, cast,
-                                   int(frame_offset), float(l_occ - l0), float(l_free - l0),
-                                   float(half_alpha_cells), float(l_min), float(l_max))
+    val, mark, m0, stride = _flat_state(logodds, stamp)
+    height, width = logodds.shape
+    lo, hi = (0, height) if rows is None else (max(0, int(rows[0])), min(height, int(rows[1])))
+    n_bands = default_threads() if threads is None else max(1, int(threads))
+    if n_bands > 1 and len(end_cells) and hi - lo > n_bands:
+        bounds = _row_bands(origin_cells, indptr, end_cells, lo, hi, n_bands)
+    else:
+        bounds = np.array([lo, hi], np.int64)
+    flags = trace_flags(indptr, end_cells, end_kind, cast, int(frame_offset))
+    number = val.dtype.type
+    model = (number(l_occ - l0), number(l_free - l0), float(half_alpha_cells), number(l_min), number(l_max))
+    args = (origin_cells, indptr, end_cells, end_kind, flags, val, mark, m0, stride, width, height)
+    if len(bounds) == 2:
+        n_occ, n_free = logodds_band(*args, bounds[0], bounds[1], int(frame_offset), *model)
+    else:
+        n_occ, n_free = logodds_bands(*args, bounds, int(frame_offset), *model)
     return int(n_occ), int(n_free)
 
 
@@ -213,7 +211,7 @@ def probability_from_logodds(logodds: np.ndarray, observed: np.ndarray) -> np.nd
 
 def _cast_rays(source: LaserScans | PointMap, geometry: GridGeometry, state: tuple, *, n_frames: int,
                z_max: float, clear_range: float, alpha: float, model: dict,
-               progress: ProgressCallback | None) -> tuple[dict, int, int]:
+               progress: ProgressCallback | None, threads: int | None = None) -> tuple[dict, int, int]:
     """Trace every frame's beams into ``state`` (the ``ray`` variant).
 
     In batches of frames when ``progress`` is given. Returns the beam counts and the numbers of
@@ -231,7 +229,7 @@ def _cast_rays(source: LaserScans | PointMap, geometry: GridGeometry, state: tup
         e0, e1 = beams.indptr[f0], beams.indptr[f1]
         o, fr = cast_logodds(beams.origin_cells[f0:f1], beams.indptr[f0:f1 + 1] - e0, beams.end_cells[e0:e1],
                              beams.kind[e0:e1], logodds=logodds, stamp=stamp, cast=cast, frame_offset=int(f0),
-                             half_alpha_cells=alpha / 2 / geometry.resolution, **model)
+                             half_alpha_cells=alpha / 2 / geometry.resolution, threads=threads, **model)
         n_occ += o
         n_free += fr
     return beams.counts, n_occ, n_free
@@ -267,7 +265,8 @@ def _apply_beam_model(scans: LaserScans, geometry: GridGeometry, state: tuple, *
 def map_logodds(source: LaserScans | PointMap, geometry: GridGeometry, *, variant: str = "ray", l_occ: float = 1.0,
                 l_free: float = -1.0, l0: float = 0.0, alpha: float = 0.1, z_max: float = 6.0,
                 clear_range: float | None = None, l_min: float = -2.0, l_max: float = 3.5,
-                progress: ProgressCallback | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+                progress: ProgressCallback | None = None, threads: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Log-odds map of laser scans or a z-up point cloud on ``geometry``.
 
     Parameters
@@ -291,6 +290,10 @@ def map_logodds(source: LaserScans | PointMap, geometry: GridGeometry, *, varian
         Clamping bounds.
     progress : ProgressCallback, optional
         Told of the batches of frames applied.
+    threads : int, optional
+        Row bands of the ray kernel (:func:`cast_logodds`; default :func:`~stages.grid.default_threads`).
+        The ray variant accumulates in float32 (a packed 8-byte cell) when :func:`exact_in_float32`
+        says the model is exact in it, else in float64: either way the map is the float64 one, bit for bit.
 
     Returns
     -------
@@ -303,7 +306,8 @@ def map_logodds(source: LaserScans | PointMap, geometry: GridGeometry, *, varian
         ``free_updates``, ``known_cells``, ``grid`` (``"WxH"``) and ``fps`` (frames per second).
     """
     clear = z_max if clear_range is None else clear_range
-    state = new_state(geometry, l0)
+    exact = exact_in_float32(l0, l_occ, l_free, l_min, l_max)
+    state = new_state(geometry, l0, layout=("packed32" if exact else "packed64") if variant == "ray" else "separate")
     scans = isinstance(source, LaserScans)
     n_frames = source.n_scans if scans else source.n_frames
     if variant == "beam" and not scans:
@@ -314,12 +318,14 @@ def map_logodds(source: LaserScans | PointMap, geometry: GridGeometry, *, varian
     start = time.perf_counter()
     if variant == "ray":
         counts, n_occ, n_free = _cast_rays(source, geometry, state, n_frames=n_frames, z_max=z_max,
-                                           clear_range=clear, alpha=alpha, model=model, progress=progress)
+                                           clear_range=clear, alpha=alpha, model=model, progress=progress,
+                                           threads=threads)
     else:
         counts, n_occ, n_free = _apply_beam_model(source, geometry, state, z_max=z_max, clear_range=clear,
                                                   alpha=alpha, model=model, progress=progress)
     seconds = time.perf_counter() - start
     logodds, stamp, _ = state
+    logodds = np.array(logodds, np.float64)  # exact: float32 values widen without rounding
     observed = stamp >= 0
     report = {"frames": int(n_frames), **counts, "occupied_updates": n_occ, "free_updates": n_free,
               "known_cells": int(observed.sum()), "grid": f"{geometry.width}x{geometry.height}",

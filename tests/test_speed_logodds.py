@@ -1,0 +1,140 @@
+"""Issue 13: the new log-odds kernel (row bands, packed float32 / float64 cells) gives today's map exactly.
+
+Today's kernel is kept as ``stages.grid._logodds_reference``; these tests compare against it on random
+frames, on the demo's synthetic scene and on every shared CARMEN log (realdata).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import stages.grid.logodds as logodds_module
+from pipeline.runner import run
+from stages.grid import cast_logodds, new_state
+from stages.grid._logodds_reference import reference_logodds_kernel
+from stages.grid.logodds_state import exact_in_float32
+from stages.model import GridGeometry
+
+ROOT = Path(__file__).resolve().parents[1]
+CARMEN = ROOT.parent / "shared" / "data" / "carmen"
+
+
+def reference_cast(origin_cells, indptr, end_cells, end_kind, *, logodds, stamp, cast, frame_offset=0, l_occ=1.0,
+                   l_free=-1.0, l0=0.0, half_alpha_cells=1.0, l_min=-2.0, l_max=3.5, threads=None, rows=None):
+    """cast_logodds with today's kernel (float64, separate grids)."""
+    o, f = reference_logodds_kernel(np.ascontiguousarray(origin_cells, np.int64), np.asarray(indptr, np.int64),
+                                    np.ascontiguousarray(end_cells, np.int64).reshape(-1, 2),
+                                    np.asarray(end_kind, np.uint8), logodds, stamp, cast, int(frame_offset),
+                                    float(l_occ - l0), float(l_free - l0), float(half_alpha_cells), float(l_min),
+                                    float(l_max))
+    return int(o), int(f)
+
+
+def random_frames(rng, w, h):
+    n_frames = int(rng.integers(1, 12))
+    origins = np.column_stack([rng.integers(-3, w + 3, n_frames), rng.integers(-3, h + 3, n_frames)])
+    counts = rng.integers(0, 40, n_frames)
+    ends = np.column_stack([rng.integers(-4, w + 4, counts.sum()), rng.integers(-4, h + 4, counts.sum())])
+    if len(ends) > 6:
+        ends[-3:] = ends[:3]  # repeated beams
+    kinds = rng.integers(0, 2, len(ends)).astype(np.uint8)
+    return origins, np.concatenate([[0], np.cumsum(counts)]), ends, kinds
+
+
+def run_reference(frames, geometry, half_alpha, model):
+    state = new_state(geometry, model["l0"])
+    counts = reference_cast(*frames, logodds=state[0], stamp=state[1], cast=state[2], half_alpha_cells=half_alpha,
+                            **model)
+    return state, counts
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_new_kernel_equals_the_reference_for_every_layout_and_thread_count(seed):
+    rng = np.random.default_rng(seed)
+    model = {"l_occ": 0.85, "l_free": -0.4, "l0": 0.1, "l_min": -1.0, "l_max": 1.8}  # not exact in float32
+    for _ in range(25):
+        w, h = int(rng.integers(3, 45)), int(rng.integers(3, 45))
+        geometry = GridGeometry(0.0, 0.0, 1.0, w, h)
+        frames = random_frames(rng, w, h)
+        half_alpha = float(rng.choice([0.0, 0.3, 0.5, 1.0, 1.5, 2.7]))
+        (ref, ref_stamp, _), ref_counts = run_reference(frames, geometry, half_alpha, model)
+        for layout in ("separate", "packed64"):
+            for threads in (1, 2, 3):
+                got, stamp, cast = new_state(geometry, model["l0"], layout=layout)
+                counts = cast_logodds(*frames, logodds=got, stamp=stamp, cast=cast, half_alpha_cells=half_alpha,
+                                      threads=threads, **model)
+                assert np.array_equal(got, ref) and np.array_equal(stamp >= 0, ref_stamp >= 0)
+                assert counts == ref_counts
+
+
+def test_packed32_is_bit_identical_when_the_model_is_exact_in_float32():
+    rng = np.random.default_rng(11)
+    model = {"l_occ": 1.0, "l_free": -0.5, "l0": 0.25, "l_min": -2.0, "l_max": 3.5}
+    assert exact_in_float32(**model)
+    for _ in range(40):
+        w, h = int(rng.integers(3, 45)), int(rng.integers(3, 45))
+        geometry = GridGeometry(0.0, 0.0, 1.0, w, h)
+        frames = random_frames(rng, w, h)
+        (ref, _, _), _ = run_reference(frames, geometry, 1.0, model)
+        got, stamp, cast = new_state(geometry, model["l0"], layout="packed32")
+        cast_logodds(*frames, logodds=got, stamp=stamp, cast=cast, half_alpha_cells=1.0, threads=2, **model)
+        assert got.dtype == np.float32 and np.array_equal(got.astype(np.float64), ref)
+
+
+def test_row_bands_tile_to_the_whole_map():
+    rng = np.random.default_rng(4)
+    geometry = GridGeometry(0.0, 0.0, 1.0, 40, 37)
+    frames = random_frames(rng, 40, 37)
+    model = {"l_occ": 0.85, "l_free": -0.4, "l0": 0.0, "l_min": -2.0, "l_max": 3.5}
+    (ref, _, _), ref_counts = run_reference(frames, geometry, 1.0, model)
+    got, stamp, _ = new_state(geometry, 0.0, layout="packed64")
+    totals = np.zeros(2, int)
+    for lo, hi in ((0, 5), (5, 20), (20, 37)):
+        totals += cast_logodds(*frames, logodds=got, stamp=stamp, cast=np.full(geometry.shape, -1, np.int32),
+                               half_alpha_cells=1.0, rows=(lo, hi), **model)
+    assert np.array_equal(got, ref) and tuple(totals) == ref_counts
+
+
+def test_float32_exactness_rule():
+    assert exact_in_float32(0.0, 1.0, -1.0, -2.0, 3.5)
+    assert not exact_in_float32(0.0, 0.85, -0.4, -2.0, 3.5)  # the demo's and CARMEN's models: float64 is used
+    assert not exact_in_float32(0.0, 1.0, -1.0, -2.0**30, 3.5)  # sums too large for float32's 24 bits
+
+
+def map_with_reference(monkeypatch, config, overrides=()):
+    """Run ``config`` twice, with the new kernel and with today's; return the two RunResults."""
+    new = run(config, overrides=overrides, use_cache=False)
+    with monkeypatch.context() as m:
+        m.setattr(logodds_module, "cast_logodds", reference_cast)
+        real_state = logodds_module.new_state
+        m.setattr(logodds_module, "new_state", lambda geometry, l0, layout="separate": real_state(geometry, l0))
+        old = run(config, overrides=overrides, use_cache=False)
+    return new, old
+
+
+def assert_same_logodds_maps(new, old):
+    names = [r.name for r in new.records if r.stage == "grid.logodds"]
+    assert names
+    for name in names:
+        a, b = new[name]["probability"], old[name]["probability"]
+        assert np.array_equal(a.p_free, b.p_free, equal_nan=True)
+    for record in new.records:
+        if record.stage == "post.threshold":
+            assert np.array_equal(new[record.name]["ternary"].cells, old[record.name]["ternary"].cells)
+
+
+def test_demo_scene_maps_are_identical(monkeypatch, tmp_path):
+    new, old = map_with_reference(monkeypatch, str(ROOT / "pipeline" / "demo.yaml"), (f"output_dir={tmp_path}",))
+    assert_same_logodds_maps(new, old)
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(not CARMEN.is_dir(), reason="../shared/data/carmen is absent")
+@pytest.mark.parametrize("log", sorted(p.name for p in CARMEN.glob("*.log.gz")) if CARMEN.is_dir() else [])
+def test_carmen_maps_are_identical(monkeypatch, tmp_path, log):
+    new, old = map_with_reference(monkeypatch, str(ROOT / "configs" / "carmen_intel.yaml"),
+                                  (f"load.carmen.path={CARMEN / log}", f"output_dir={tmp_path}"))
+    assert_same_logodds_maps(new, old)
