@@ -1,0 +1,136 @@
+"""One long sequence across workers: the counter model cast in contiguous chunks of frames, then summed.
+
+Counters add: the visit and occupied votes of a sequence are the sums of the votes of its frames (local
+counters never span frames), so :func:`count_partitioned` gives the single-process map cell for cell.
+The chunks run on a :class:`concurrent.futures.ProcessPoolExecutor` by default, or on any executor with
+``submit`` (or ``map``) such as a ``dask.distributed.Client``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from ..model import CounterGrid, GridGeometry, PointMap
+from ..progress import ProgressCallback
+from .counters import count_observations
+
+
+def frame_chunks(cloud: PointMap, chunks: int) -> np.ndarray:
+    """Split the frames into at most ``chunks`` contiguous runs of about equal observation counts.
+
+    Parameters
+    ----------
+    cloud : PointMap
+        Its observations are sorted by frame.
+    chunks : int
+        Wanted number of chunks, at least 1.
+
+    Returns
+    -------
+    (K + 1,) int64
+        Frame bounds: chunk ``k`` is frames ``bounds[k]:bounds[k + 1]``; every chunk has a frame.
+    """
+    if chunks < 1:
+        raise ValueError(f"chunks must be at least 1, got {chunks}")
+    counts = np.bincount(cloud.obs_frame, minlength=cloud.n_frames)
+    cumulative = np.concatenate([[0], np.cumsum(counts)])
+    targets = np.linspace(0, cumulative[-1], chunks + 1)[1:-1]
+    inner = np.searchsorted(cumulative, targets, side="left")
+    return np.unique(np.concatenate([[0], np.clip(inner, 1, cloud.n_frames), [cloud.n_frames]])).astype(np.int64)
+
+
+def frame_slice(cloud: PointMap, f0: int, f1: int) -> PointMap:
+    """The frames ``f0:f1`` of ``cloud``, their observations and only the points they observe.
+
+    Parameters
+    ----------
+    cloud : PointMap
+        Observations sorted by frame.
+    f0, f1 : int
+        Frame range.
+
+    Returns
+    -------
+    PointMap
+        Frames renumbered from 0, points renumbered in their original order.
+    """
+    e0, e1 = np.searchsorted(cloud.obs_frame, [f0, f1], side="left")
+    obs_point = cloud.obs_point[e0:e1]
+    used = np.unique(obs_point)
+    return PointMap(frame_time=cloud.frame_time[f0:f1], frame_position=cloud.frame_position[f0:f1],
+                    frame_rotation=cloud.frame_rotation[f0:f1], points=cloud.points[used],
+                    point_class=cloud.point_class[used],
+                    obs_frame=(cloud.obs_frame[e0:e1] - f0).astype(np.int32),
+                    obs_point=np.searchsorted(used, obs_point).astype(np.int32), up=cloud.up, units=cloud.units)
+
+
+def _count_chunk(task: tuple) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Count one chunk (runs on a worker): its visit and occupied votes and its report."""
+    chunk, geometry, kwargs = task
+    counters, report = count_observations(chunk, geometry, **kwargs)
+    return counters.visit, counters.occupied, report
+
+
+def _run_tasks(tasks: list[tuple], executor) -> list:
+    """Results of :func:`_count_chunk` over ``tasks``, in order, on ``executor`` (None: a process pool)."""
+    if executor is None:
+        # forkserver: a fork of a process whose numba threads are running is not safe
+        with ProcessPoolExecutor(max_workers=len(tasks), mp_context=multiprocessing.get_context("forkserver")) as pool:
+            return list(pool.map(_count_chunk, tasks))
+    if hasattr(executor, "submit"):
+        futures = [executor.submit(_count_chunk, task) for task in tasks]
+        return [future.result() for future in futures]
+    return list(executor.map(_count_chunk, tasks))
+
+
+def count_partitioned(cloud: PointMap, geometry: GridGeometry, *, chunks: int, executor=None,
+                      progress: ProgressCallback | None = None, **count_kwargs) -> tuple[CounterGrid, dict]:
+    """Cast the frames of ``cloud`` in ``chunks`` contiguous chunks on workers and sum their counters.
+
+    Equals :func:`~stages.grid.count_observations` on the whole cloud cell for cell.
+
+    Parameters
+    ----------
+    cloud : PointMap
+        A z-up cloud.
+    geometry : GridGeometry
+        The grid every chunk is cast on.
+    chunks : int
+        Number of chunks (at least 1; at most one per frame).
+    executor : optional
+        Anything with ``submit`` (futures with ``result()``) or ``map``: a ``concurrent.futures`` executor or
+        a ``dask.distributed.Client``. Default: a process pool of ``chunks`` workers, started and shut down here.
+    progress : ProgressCallback, optional
+        Told once, when every chunk has been summed.
+    **count_kwargs
+        ``local``, ``ground_rays``, ``threads`` of :func:`~stages.grid.count_observations` (``threads``
+        defaults to 1 per worker here).
+
+    Returns
+    -------
+    counters : CounterGrid
+        The summed votes.
+    report : dict
+        ``rays``, ``skipped_outside`` and ``grid`` as :func:`~stages.grid.count_observations`, and the
+        number of ``partitions`` used.
+    """
+    bounds = frame_chunks(cloud, chunks)
+    kwargs = {"threads": 1, **count_kwargs}
+    tasks = [(frame_slice(cloud, int(f0), int(f1)), geometry, kwargs)
+             for f0, f1 in zip(bounds[:-1], bounds[1:], strict=True)]
+    results = _run_tasks(tasks, executor)
+    visit = np.zeros(geometry.shape, np.int32)
+    occupied = np.zeros(geometry.shape, np.int32)
+    for v, o, _ in results:
+        visit += v
+        occupied += o
+    if progress is not None:
+        progress(len(tasks), len(tasks), "ray casting")
+    counters = CounterGrid(geometry, visit, occupied, cloud.frame_position[:, :2].copy())
+    report = {"rays": sum(r["rays"] for _, _, r in results),
+              "skipped_outside": sum(r["skipped_outside"] for _, _, r in results),
+              "grid": f"{geometry.width}x{geometry.height}", "partitions": len(tasks)}
+    return counters, report

@@ -1,0 +1,111 @@
+"""Issue 12 item 7: one long sequence across workers. The counter map cast in K chunks of frames on a process
+pool or a Dask cluster and summed equals the single-process map cell for cell."""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+from stages.grid import count_observations, counter_geometry
+from stages.grid.partition import count_partitioned, frame_chunks, frame_slice
+from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
+from stages.synthetic import generate
+from stages.synthetic.room import make_room_dump
+
+
+@pytest.fixture(scope="module")
+def demo_cloud() -> PointMap:
+    cloud = generate(seed=3, rooms_x=2, rooms_y=1, frames=40, keyframes=30, make_depth=False,
+                     make_scans=False).cloud
+    assert cloud.up == "+z" and cloud.n_frames == 30
+    # classes as a classify stage would give them, so that ground rays and ignored points are exercised too
+    z = cloud.points[:, 2]
+    cls = np.where(z < 0.1, GROUND, np.where(z > 1.5, IGNORED, OBSTACLE)).astype(np.uint8)
+    assert (cls == GROUND).sum() > 20 and (cls == IGNORED).sum() > 20 and (cls == OBSTACLE).sum() > 100
+    return dataclasses.replace(cloud, point_class=cls)
+
+
+@pytest.fixture(scope="module")
+def room_cloud() -> PointMap:
+    dump = make_room_dump(seed=2, n_keyframes=24, n_points=1500)
+    # ORB world (x right, y down, z forward) -> z-up map frame (x, z, -y); every point an obstacle
+    flip = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+    return PointMap(frame_time=dump.times, frame_position=dump.positions @ flip.T,
+                    frame_rotation=flip @ dump.rotations, points=dump.points @ flip.T,
+                    point_class=np.full(len(dump.points), OBSTACLE, np.uint8), obs_frame=dump.obs_frame,
+                    obs_point=dump.obs_point)
+
+
+@pytest.fixture(scope="module")
+def pool():
+    # forkserver: numba's OpenMP threads make a plain fork of this process unsafe
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("forkserver")) as executor:
+        yield executor
+
+
+@pytest.fixture(scope="module")
+def dask_client():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        yield client
+
+
+def _serial(cloud: PointMap, local: bool):
+    geometry = counter_geometry(cloud, resolution=0.1, padding=0.5)
+    counters, report = count_observations(cloud, geometry, local=local)
+    assert counters.visit.sum() > 1000 and counters.occupied.sum() > 100  # not trivially empty
+    return geometry, counters, report
+
+
+def _check_equal(cloud: PointMap, local: bool, chunks: int, executor) -> None:
+    geometry, serial, serial_report = _serial(cloud, local)
+    parted, report = count_partitioned(cloud, geometry, chunks=chunks, executor=executor, local=local)
+    assert report["partitions"] == chunks
+    assert report["rays"] == serial_report["rays"] and report["grid"] == serial_report["grid"]
+    np.testing.assert_array_equal(parted.visit, serial.visit)
+    np.testing.assert_array_equal(parted.occupied, serial.occupied)
+    np.testing.assert_array_equal(parted.frame_xy, serial.frame_xy)
+
+
+@pytest.mark.parametrize("scene", ["demo_cloud", "room_cloud"])
+@pytest.mark.parametrize("local", [True, False])
+@pytest.mark.parametrize("chunks", [2, 3])
+def test_process_pool_equals_serial(request, pool, scene, local, chunks) -> None:
+    _check_equal(request.getfixturevalue(scene), local, chunks, pool)
+
+
+@pytest.mark.parametrize("scene", ["demo_cloud", "room_cloud"])
+@pytest.mark.parametrize("local", [True, False])
+@pytest.mark.parametrize("chunks", [2, 3])
+def test_dask_equals_serial(request, dask_client, scene, local, chunks) -> None:
+    _check_equal(request.getfixturevalue(scene), local, chunks, dask_client)
+
+
+def test_default_pool_equals_serial(demo_cloud) -> None:
+    _check_equal(demo_cloud, True, 2, None)
+
+
+def test_local_counters_differ_from_global(demo_cloud, pool) -> None:
+    # the local/global cases above test different maps
+    geometry = counter_geometry(demo_cloud, resolution=0.1, padding=0.5)
+    local, _ = count_partitioned(demo_cloud, geometry, chunks=2, executor=pool, local=True)
+    global_, _ = count_partitioned(demo_cloud, geometry, chunks=2, executor=pool, local=False)
+    assert (global_.visit > local.visit).any()
+
+
+def test_chunks_cover_the_frames_in_order(demo_cloud) -> None:
+    bounds = frame_chunks(demo_cloud, 3)
+    assert bounds[0] == 0 and bounds[-1] == demo_cloud.n_frames and len(bounds) == 4
+    assert (np.diff(bounds) > 0).all()
+    parts = [frame_slice(demo_cloud, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    assert sum(p.n_observations for p in parts) == demo_cloud.n_observations
+    np.testing.assert_array_equal(np.concatenate([p.points[p.obs_point] for p in parts]),
+                                  demo_cloud.points[demo_cloud.obs_point])
+    assert len(frame_chunks(demo_cloud, 10 * demo_cloud.n_frames)) - 1 <= demo_cloud.n_frames
+    with pytest.raises(ValueError, match="chunks must be at least 1"):
+        frame_chunks(demo_cloud, 0)
