@@ -133,3 +133,28 @@ def test_eval_compare_writes_the_new_metrics_with_its_tolerance(tmp_path) -> Non
     assert record["within_cells"] == 2 and record["false_free"] == 0.0 and record["f1_within"] == 1.0
     report = next(r.report for r in result.records if r.name == "score")
     assert report["false_free"] == 0.0 and report["f1_within"] == 1.0
+
+
+def test_observable_truth_keeps_the_surfaces_and_makes_solid_insides_unknown() -> None:
+    from stages.synthetic.truth import observable_cells
+
+    solid = np.full((20, 20), FREE, np.int8)
+    solid[5:10, 5:12] = OCCUPIED                      # a 5 x 7 solid cabinet
+    seen = observable_cells(solid)
+    assert (seen[6:9, 6:11] == UNKNOWN).all()         # its inside: no sensor sees it
+    assert int((seen == OCCUPIED).sum()) == 5 * 7 - 3 * 5
+    assert (seen[solid == FREE] == FREE).all()
+    # a ray-casting map marks only the surfaces: full recall against the observable truth, not the solid one
+    surface_map = seen.copy()
+    assert map_metrics(surface_map, seen, RES)["recall"] == 1.0
+    assert map_metrics(surface_map, solid, RES)["recall"] == pytest.approx(20 / 35)
+
+
+def test_generate_offers_the_observable_truth_beside_the_solid_one() -> None:
+    from stages.synthetic import generate
+
+    out = generate(frames=4, keyframes=2, make_depth=False, make_scans=False, make_cloud=False)
+    solid, seen = out.truth.cells, out.observable.cells
+    assert 0 < (seen == OCCUPIED).sum() < (solid == OCCUPIED).sum()
+    assert ((seen == OCCUPIED) <= (solid == OCCUPIED)).all()
+    assert out.report["truth_observable_occupied"] == int((seen == OCCUPIED).sum())

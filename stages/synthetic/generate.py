@@ -15,7 +15,7 @@ import numpy as np
 from ..model import FREE, OCCUPIED, UNKNOWN, DepthFrames, LaserScans, PointMap, TernaryGrid
 from .building import Scene, make_scene, raycasting_scene
 from .sensors import DepthCamera, cast_laser_scans, feature_map, render_depth
-from .truth import ObservedArea, ground_truth_cells, scene_geometry, ternary_of
+from .truth import ObservedArea, ground_truth_cells, observable_cells, scene_geometry, ternary_of
 
 # the default depth camera, a Kinect v1 (640 × 480): one instance (DepthCamera is frozen)
 _DEFAULT_CAMERA = DepthCamera()
@@ -40,6 +40,9 @@ class Generated:
         Cells of ``truth`` the depth camera saw (all False without depth).
     report : dict
         Counts, the grid, and the seconds each part took (``*_s``).
+    observable : TernaryGrid or None
+        ``truth`` with only the obstacle surfaces a sensor can see occupied, the inside of solids
+        unknown (:func:`~stages.synthetic.truth.observable_cells`).
     """
 
     scene: Scene
@@ -49,6 +52,7 @@ class Generated:
     truth: TernaryGrid  #: the exact ground truth over the whole building
     observed: np.ndarray  #: (H, W) bool, cells the depth camera saw (all False without depth)
     report: dict
+    observable: TernaryGrid | None = None  #: the obstacle surfaces only (insides of solids unknown)
 
 
 def _timed(timings: dict, key: str, make, *args, **kwargs):
@@ -146,4 +150,6 @@ def generate(*, seed: int = 0, rooms_x: int = 2, rooms_y: int = 2, room_size_x: 
     mask = observed.mask & (cells != UNKNOWN)
     report.update(_truth_report(geometry, cells, mask))
     report.update({f"{k}_s": round(v, 3) for k, v in timings.items()})
-    return Generated(scene, cloud, depth, scans, truth, mask, report)
+    observable = ternary_of(observable_cells(cells), geometry, scene.positions[:, :2])
+    report["truth_observable_occupied"] = int((observable.cells == OCCUPIED).sum())
+    return Generated(scene, cloud, depth, scans, truth, mask, report, observable)

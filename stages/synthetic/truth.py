@@ -8,6 +8,9 @@ the floor under its top is free; with a band up to 0.8 m the whole table is occu
 building's bounds plus ``padding``, snapped to whole cells (:func:`stages.grid.geometry.auto_geometry`),
 so a map made with the same resolution lies on the same lattice.
 
+The **observable** obstacle cells (:func:`observable_cells`) are the obstacle surfaces a sensor can
+see: the occupied cells beside a free cell; the inside of a solid is unknown there.
+
 The **observed** area (:class:`ObservedArea`) holds the cells the depth camera saw: a cell is observed
 when a noise-free depth ray within the valid range ends on the floor in it, or on a solid surface in it
 at a height within the band (counting the pixels a random dropout or a grazing angle loses: the sensor
@@ -89,6 +92,37 @@ def ground_truth_cells(scene: Scene, geometry: GridGeometry, *, min_obstacle_hei
         y0, y1 = _cell_span(box[1], box[4], g.origin_y, g.resolution, g.height)
         cells[y0:y1, x0:x1] = OCCUPIED
     return cells
+
+
+def observable_cells(cells: np.ndarray) -> np.ndarray:
+    """The obstacle surfaces a sensor can see: the solid footprint with its inside made unknown.
+
+    An occupied cell stays occupied when it shares an edge with a free cell (it holds part of an
+    obstacle's boundary with the free space, where a ray can end); the occupied cells inside a solid
+    (the core of a thick wall, of a cabinet) become :data:`~stages.model.UNKNOWN`: no sensor sees them,
+    so a map is neither right nor wrong there. Free and unknown cells are kept.
+
+    Parameters
+    ----------
+    cells : (H, W) int8
+        FREE / OCCUPIED / UNKNOWN, e.g. :func:`ground_truth_cells` over the whole building.
+
+    Returns
+    -------
+    (H, W) int8
+
+    Examples
+    --------
+    >>> c = np.full((5, 5), 0, np.int8); c[1:4, 1:4] = 100
+    >>> int((observable_cells(c) == 100).sum()), int(observable_cells(c)[2, 2])
+    (8, -1)
+    """
+    occupied = cells == OCCUPIED
+    free = np.pad(cells == FREE, 1)
+    beside_free = free[:-2, 1:-1] | free[2:, 1:-1] | free[1:-1, :-2] | free[1:-1, 2:]
+    out = cells.copy()
+    out[occupied & ~beside_free] = UNKNOWN
+    return out
 
 
 def ternary_of(cells: np.ndarray, geometry: GridGeometry, frame_xy: np.ndarray) -> TernaryGrid:
