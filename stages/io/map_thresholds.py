@@ -78,7 +78,7 @@ def check_trinary_thresholds(free_thresh: float, occupied_thresh: float) -> None
     >>> check_trinary_thresholds(0.25, 0.65)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    ValueError: 'free_thresh' 0.25 is unsafe: Nav2 jazzy loads the unknown grey 205 as free; keep 0.004 ...
+    ValueError: 'free_thresh' 0.25 is unsafe: the unknown grey 205 would load as free in Nav2 jazzy; ...
     """
     _check_order(free_thresh, occupied_thresh)
     for nav2 in NAV2_VERSIONS:
@@ -89,19 +89,19 @@ def check_trinary_thresholds(free_thresh: float, occupied_thresh: float) -> None
             free, unknown, occupied = map_server_occupancy(greys, mode="trinary", negate=negate, nav2=nav2,
                                                            free_thresh=free_thresh,
                                                            occupied_thresh=occupied_thresh)[0].tolist()
-            how = f"Nav2 {nav2}{' (negate 1)' if negate else ''} loads the"
+            how = f"in Nav2 {nav2}{' (negate 1)' if negate else ''}"
             if free != 0:
-                raise ValueError(f"'free_thresh' {free_thresh} is unsafe: {how} free grey {FREE_GREY} as "
-                                 f"{'unknown' if free == -1 else 'occupied'}; {_SAFE}")
+                raise ValueError(f"'free_thresh' {free_thresh} is unsafe: the free grey {FREE_GREY} would load as "
+                                 f"{'unknown' if free == -1 else 'occupied'} {how}; {_SAFE}")
             if unknown == 0:
-                raise ValueError(f"'free_thresh' {free_thresh} is unsafe: {how} unknown grey {UNKNOWN_GREY} "
-                                 f"as free; {_SAFE}")
+                raise ValueError(f"'free_thresh' {free_thresh} is unsafe: the unknown grey {UNKNOWN_GREY} would "
+                                 f"load as free {how}; {_SAFE}")
             if unknown == 100:
-                raise ValueError(f"'occupied_thresh' {occupied_thresh} is unsafe: {how} unknown grey "
-                                 f"{UNKNOWN_GREY} as occupied; {_SAFE}")
+                raise ValueError(f"'occupied_thresh' {occupied_thresh} is unsafe: the unknown grey {UNKNOWN_GREY} "
+                                 f"would load as occupied {how}; {_SAFE}")
             if occupied != 100:
-                raise ValueError(f"'occupied_thresh' {occupied_thresh} is unsafe: {how} occupied grey "
-                                 f"{OCCUPIED_GREY} as unknown; {_SAFE}")
+                raise ValueError(f"'occupied_thresh' {occupied_thresh} is unsafe: the occupied grey {OCCUPIED_GREY} "
+                                 f"would load as unknown {how}; {_SAFE}")
 
 
 def check_scale_thresholds(free_thresh: float, occupied_thresh: float) -> None:
