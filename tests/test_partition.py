@@ -109,3 +109,53 @@ def test_chunks_cover_the_frames_in_order(demo_cloud) -> None:
     assert len(frame_chunks(demo_cloud, 10 * demo_cloud.n_frames)) - 1 <= demo_cloud.n_frames
     with pytest.raises(ValueError, match="chunks must be at least 1"):
         frame_chunks(demo_cloud, 0)
+
+
+# -- the grid.counters params --------------------------------------------------------------------------
+
+CONFIG = """\
+output_dir: out
+stages:
+  - stage: load.synthetic_room
+    params: {keyframes: 12, points: 800}
+  - stage: transform.ground_frame
+  - stage: grid.counters
+    params:
+      resolution: 0.1
+"""
+
+
+@pytest.mark.parametrize(("extra", "fragments"), [
+    ("partitions: 0", ["param 'partitions'", "greater than or equal to 1"]),
+    ("partitions: two", ["param 'partitions'"]),
+    ("partition_executor: ray", ["param 'partition_executor'", "'local' or 'dask'"]),
+    ("partitions: 2\n      free_space: band", ["partitions > 1 needs free_space: footprint"]),
+])
+def test_bad_partition_params_are_reported(tmp_path, extra: str, fragments: list[str]) -> None:
+    from pipeline.config import load_config
+    from pipeline.errors import ConfigError
+
+    path = tmp_path / "config.yaml"
+    path.write_text(CONFIG + "      " + extra + "\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    message = str(info.value)
+    assert f"{path}:" in message and "'grid.counters'" in message, message
+    assert all(f in message for f in fragments), message
+
+
+def test_pipeline_partitions_give_the_same_counters(tmp_path) -> None:
+    import pipeline
+
+    maps = {}
+    for partitions, executor in [(1, "local"), (2, "local"), (3, "dask")]:
+        path = tmp_path / f"p{partitions}.yaml"
+        path.write_text(CONFIG + f"      partitions: {partitions}\n      partition_executor: {executor}\n")
+        result = pipeline.run(path, cache_dir=tmp_path / "cache")
+        record = next(r for r in result.records if r.name == "grid.counters")
+        assert record.report.get("partitions", 1) == partitions
+        maps[partitions] = result["grid.counters"]["counters"]
+    assert maps[1].occupied.sum() > 100
+    for k in (2, 3):
+        np.testing.assert_array_equal(maps[k].visit, maps[1].visit)
+        np.testing.assert_array_equal(maps[k].occupied, maps[1].occupied)

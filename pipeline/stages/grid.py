@@ -22,6 +22,7 @@ from stages.grid import (
     probability_from_logodds,
 )
 from stages.grid.band import band_limits, count_observations_band, map_logodds_band
+from stages.grid.partition import count_partitioned, partition_executor
 from stages.model import GridGeometry, LaserScans, PointMap, ProbabilityGrid
 
 # -- band free space (both stages) ---------------------------------------------------------------------
@@ -63,6 +64,18 @@ class CountersParams(ExtentParams, FreeSpaceParams):
     local_counters: bool = param(True, description="at most one vote per cell per keyframe, occupied wins")
     ground_rays: bool = param(True, description="ground points also clear their ray (False: visit own cell only)")
     threads: int = param(0, ge=0, le=256, description="kernel threads (0 = all cores)")
+    # issue 12 item 7: one long sequence across workers
+    partitions: int = param(1, ge=1, le=1024, description="split the frames into this many contiguous chunks, "
+                                                         "counted on worker processes and summed (same map)")
+    partition_executor: Literal["local", "dask"] = param(
+        "local", description="partitions > 1: a local process pool, or Dask (the current client, else a "
+                             "LocalCluster)")
+
+    @model_validator(mode="after")
+    def _check_partitions(self) -> CountersParams:
+        if self.partitions > 1 and self.free_space == "band":
+            raise ValueError("partitions > 1 needs free_space: footprint (the band kernel is not partitioned)")
+        return self
 
 
 def _check_counters_cloud(cloud: PointMap) -> None:
@@ -97,6 +110,11 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
                                                        local=params.local_counters, ground_rays=params.ground_rays,
                                                        threads=params.threads or None, progress=progress)
             report = {**band_report, **report}
+        elif params.partitions > 1:  # issue 12 item 7
+            with partition_executor(params.partition_executor, params.partitions) as executor:
+                counters, report = count_partitioned(cloud, geometry, chunks=params.partitions, executor=executor,
+                                                     local=params.local_counters, ground_rays=params.ground_rays,
+                                                     threads=params.threads or 1, progress=progress)
         else:
             counters, report = count_observations(cloud, geometry, local=params.local_counters,
                                                   ground_rays=params.ground_rays,

@@ -8,7 +8,9 @@ The chunks run on a :class:`concurrent.futures.ProcessPoolExecutor` by default, 
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -134,3 +136,41 @@ def count_partitioned(cloud: PointMap, geometry: GridGeometry, *, chunks: int, e
               "skipped_outside": sum(r["skipped_outside"] for _, _, r in results),
               "grid": f"{geometry.width}x{geometry.height}", "partitions": len(tasks)}
     return counters, report
+
+
+@contextlib.contextmanager
+def partition_executor(kind: str, workers: int) -> Iterator[object | None]:
+    """The executor for :func:`count_partitioned` of ``kind`` ``"local"`` or ``"dask"``.
+
+    Parameters
+    ----------
+    kind : str
+        ``"local"``: None (a process pool of ``workers``); ``"dask"``: the current ``dask.distributed``
+        client when there is one (as inside a Dask batch), else a ``LocalCluster`` of ``workers`` processes,
+        closed on exit.
+    workers : int
+        Worker processes to start.
+
+    Yields
+    ------
+    executor or None
+    """
+    if kind == "local":
+        yield None
+        return
+    if kind != "dask":
+        raise ValueError(f"partition executor must be 'local' or 'dask', got {kind!r}")
+    try:
+        import distributed
+    except ImportError:
+        raise ValueError("partition_executor dask needs Dask distributed: pip install 'cloudgrid[dask]'") from None
+    try:
+        current = distributed.get_client()
+    except ValueError:  # no client in this process
+        current = None
+    if current is not None:
+        yield current
+        return
+    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
+        yield client
