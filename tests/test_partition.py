@@ -6,12 +6,13 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from stages.grid import count_observations, counter_geometry
-from stages.grid.partition import count_partitioned, frame_chunks, frame_slice
+from stages.grid import count_observations, counter_geometry, logodds_geometry, map_logodds
+from stages.grid.partition import count_partitioned, frame_chunks, frame_slice, map_logodds_tiled
 from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
 from stages.synthetic import generate
 from stages.synthetic.room import make_room_dump
@@ -159,3 +160,52 @@ def test_pipeline_partitions_give_the_same_counters(tmp_path) -> None:
     for k in (2, 3):
         np.testing.assert_array_equal(maps[k].visit, maps[1].visit)
         np.testing.assert_array_equal(maps[k].occupied, maps[1].occupied)
+
+
+# -- the tiled log-odds map ----------------------------------------------------------------------------
+
+CARMEN = Path("/work/shared/data/carmen/intel-corrected.log.gz")
+
+
+@pytest.fixture(scope="module")
+def demo_scans():
+    scans = generate(seed=3, rooms_x=2, rooms_y=1, frames=40, make_depth=False, make_cloud=False,
+                     laser_beams=180).scans
+    return scans
+
+
+def _check_tiled(source, geometry, executor, tiles: int, **model) -> None:
+    serial, seen, report = map_logodds(source, geometry, threads=1, **model)
+    assert seen.sum() > 1000 and (serial >= model.get("l_max", 3.5)).any()  # clamping happens
+    tiled, tiled_seen, tiled_report = map_logodds_tiled(source, geometry, tiles=tiles, executor=executor, **model)
+    assert tiled_report["tiles"] == tiles
+    assert tiled_report["occupied_updates"] == report["occupied_updates"]
+    assert tiled_report["free_updates"] == report["free_updates"]
+    np.testing.assert_array_equal(tiled_seen, seen)
+    np.testing.assert_array_equal(tiled, serial)
+
+
+@pytest.mark.parametrize("tiles", [2, 3])
+def test_tiled_logodds_equals_serial_on_demo_scans(demo_scans, pool, tiles) -> None:
+    geometry = logodds_geometry(demo_scans, resolution=0.05, padding=0.5, z_max=6.0)
+    _check_tiled(demo_scans, geometry, pool, tiles, z_max=6.0, alpha=0.1)
+
+
+def test_tiled_logodds_equals_serial_on_the_demo_cloud_with_dask(demo_cloud, dask_client) -> None:
+    geometry = logodds_geometry(demo_cloud, resolution=0.05, padding=0.5, z_max=5.0)
+    _check_tiled(demo_cloud, geometry, dask_client, 3, z_max=5.0, alpha=0.1, l_max=2.0)
+
+
+@pytest.mark.skipif(not CARMEN.exists(), reason="no /work/shared/data (CARMEN logs)")
+def test_tiled_logodds_equals_serial_on_a_carmen_log(pool) -> None:
+    from stages.io.carmen import read_carmen
+
+    scans, _ = read_carmen(CARMEN, stride=4)
+    geometry = logodds_geometry(scans, resolution=0.1, padding=0.5, z_max=40.0)
+    _check_tiled(scans, geometry, pool, 2, z_max=40.0, alpha=0.1)
+
+
+def test_tiles_must_be_positive(demo_scans) -> None:
+    geometry = logodds_geometry(demo_scans, resolution=0.05, padding=0.5, z_max=6.0)
+    with pytest.raises(ValueError, match="tiles must be at least 1"):
+        map_logodds_tiled(demo_scans, geometry, tiles=0)

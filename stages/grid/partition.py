@@ -15,9 +15,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from ..model import CounterGrid, GridGeometry, PointMap
+from ..model import CounterGrid, GridGeometry, LaserScans, PointMap
 from ..progress import ProgressCallback
+from .beams import beams_from_cloud, beams_from_scans
 from .counters import count_observations
+from .logodds import cast_logodds
+from .logodds_state import _row_bands, exact_in_float32, new_state
 
 
 def frame_chunks(cloud: PointMap, chunks: int) -> np.ndarray:
@@ -76,16 +79,16 @@ def _count_chunk(task: tuple) -> tuple[np.ndarray, np.ndarray, dict]:
     return counters.visit, counters.occupied, report
 
 
-def _run_tasks(tasks: list[tuple], executor) -> list:
-    """Results of :func:`_count_chunk` over ``tasks``, in order, on ``executor`` (None: a process pool)."""
+def _run_tasks(function, tasks: list[tuple], executor) -> list:
+    """Results of ``function`` over ``tasks``, in order, on ``executor`` (None: a process pool)."""
     if executor is None:
         # forkserver: a fork of a process whose numba threads are running is not safe
         with ProcessPoolExecutor(max_workers=len(tasks), mp_context=multiprocessing.get_context("forkserver")) as pool:
-            return list(pool.map(_count_chunk, tasks))
+            return list(pool.map(function, tasks))
     if hasattr(executor, "submit"):
-        futures = [executor.submit(_count_chunk, task) for task in tasks]
+        futures = [executor.submit(function, task) for task in tasks]
         return [future.result() for future in futures]
-    return list(executor.map(_count_chunk, tasks))
+    return list(executor.map(function, tasks))
 
 
 def count_partitioned(cloud: PointMap, geometry: GridGeometry, *, chunks: int, executor=None,
@@ -123,7 +126,7 @@ def count_partitioned(cloud: PointMap, geometry: GridGeometry, *, chunks: int, e
     kwargs = {"threads": 1, **count_kwargs}
     tasks = [(frame_slice(cloud, int(f0), int(f1)), geometry, kwargs)
              for f0, f1 in zip(bounds[:-1], bounds[1:], strict=True)]
-    results = _run_tasks(tasks, executor)
+    results = _run_tasks(_count_chunk, tasks, executor)
     visit = np.zeros(geometry.shape, np.int32)
     occupied = np.zeros(geometry.shape, np.int32)
     for v, o, _ in results:
@@ -174,3 +177,67 @@ def partition_executor(kind: str, workers: int) -> Iterator[object | None]:
     with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                   dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
         yield client
+
+
+def _cast_tile(task: tuple) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Cast every beam, in frame order, into the rows ``[lo, hi)`` only (runs on a worker)."""
+    beams, geometry, (lo, hi), layout, kwargs = task
+    logodds, stamp, cast = new_state(geometry, kwargs["l0"], layout=layout)
+    n_occ, n_free = cast_logodds(beams.origin_cells, beams.indptr, beams.end_cells, beams.kind, logodds=logodds,
+                                 stamp=stamp, cast=cast, threads=1, rows=(lo, hi), **kwargs)
+    return np.array(logodds[lo:hi], np.float64), stamp[lo:hi] >= 0, n_occ, n_free
+
+
+def map_logodds_tiled(source: LaserScans | PointMap, geometry: GridGeometry, *, tiles: int, executor=None,
+                      l_occ: float = 1.0, l_free: float = -1.0, l0: float = 0.0, alpha: float = 0.1,
+                      z_max: float = 6.0, clear_range: float | None = None, l_min: float = -2.0,
+                      l_max: float = 3.5) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The ``ray`` log-odds map of :func:`~stages.grid.map_logodds`, cast in row tiles on workers.
+
+    With clamping the map depends on the order of the updates, so frames cannot be split. The grid is
+    split instead into ``tiles`` bands of rows of about equal work; each worker traces every beam in
+    frame order but writes only its tile, so every cell sees the same updates in the same order as the
+    serial map, which this equals bit for bit.
+
+    Parameters
+    ----------
+    source : LaserScans or PointMap
+        The scans, or a z-up cloud (metres).
+    geometry : GridGeometry
+        The grid.
+    tiles : int
+        Number of row tiles (at least 1; fewer when the grid has fewer rows).
+    executor : optional
+        As :func:`count_partitioned` (default: a process pool of ``tiles`` workers).
+    l_occ, l_free, l0, alpha, z_max, clear_range, l_min, l_max : float
+        The model, as :func:`~stages.grid.map_logodds`.
+
+    Returns
+    -------
+    logodds : (H, W) float64
+        The log-odds of occupancy (``l0`` where no frame updated the cell).
+    observed : (H, W) bool
+        Cells some frame updated.
+    report : dict
+        ``tiles`` used, ``occupied_updates``, ``free_updates``, ``known_cells`` and ``grid``.
+    """
+    if tiles < 1:
+        raise ValueError(f"tiles must be at least 1, got {tiles}")
+    clear = z_max if clear_range is None else clear_range
+    beams = (beams_from_scans(source, geometry, z_max=z_max, clear_range=clear) if isinstance(source, LaserScans)
+             else beams_from_cloud(source, geometry, z_max=z_max, clear_range=clear))
+    origin, indptr, ends = (np.ascontiguousarray(a, np.int64) for a in (beams.origin_cells, beams.indptr,
+                                                                         beams.end_cells))
+    bounds = np.unique(_row_bands(origin, indptr, ends, 0, geometry.height, min(tiles, geometry.height)))
+    layout = "packed32" if exact_in_float32(l0, l_occ, l_free, l_min, l_max) else "packed64"
+    kwargs = {"l_occ": l_occ, "l_free": l_free, "l0": l0, "l_min": l_min, "l_max": l_max,
+              "half_alpha_cells": alpha / 2 / geometry.resolution}
+    tasks = [(beams, geometry, (int(lo), int(hi)), layout, kwargs)
+             for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    results = _run_tasks(_cast_tile, tasks, executor)
+    logodds = np.concatenate([r[0] for r in results])
+    observed = np.concatenate([r[1] for r in results])
+    report = {"tiles": len(tasks), "occupied_updates": sum(r[2] for r in results),
+              "free_updates": sum(r[3] for r in results), "known_cells": int(observed.sum()),
+              "grid": f"{geometry.width}x{geometry.height}"}
+    return logodds, observed, report
