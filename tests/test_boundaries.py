@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from stages.classify.height import height_band_classes
+from stages.classify.height import class_counts, height_band_classes, reference_heights
 from stages.classify.slope import slope_classes
 from stages.filter.points import crop, voxel_downsample
 from stages.grid.beams import scan_beam_lengths
@@ -249,3 +249,21 @@ def test_height_reference_must_be_floor_or_sensor():
     cloud = _cloud(np.array([[0.0, 0.0, 0.5]]))
     with pytest.raises(ValueError, match=r"height_reference must be 'floor' or 'sensor' \(got 'roof'\)"):
         point_heights(cloud, "roof")
+
+
+@pytest.mark.parametrize("reference,expected", [("floor", [0.75, 1.0]), ("sensor", [-0.25, 0.0]), ("map", [0.5, 0.75])])
+def test_reference_heights(reference, expected):
+    # Rule: floor → z - floor_height; sensor → z - sensor_z; map → z
+    got = reference_heights(np.array([0.5, 0.75]), height_reference=reference, floor_height=-0.25,
+                            sensor_z=np.array([0.75, 0.75]))
+    assert got.tolist() == expected
+
+
+def test_reference_heights_names_a_bad_reference():
+    with pytest.raises(ValueError, match=r"height_reference must be 'floor', 'sensor' or 'map' \(got 'roof'\)"):
+        reference_heights(np.array([0.5]), height_reference="roof")
+
+
+def test_class_counts():
+    assert class_counts(np.array([OBSTACLE, GROUND, GROUND, IGNORED, IGNORED, IGNORED], np.uint8)) == {
+        "obstacle": 1, "ground": 2, "ignored": 3}
