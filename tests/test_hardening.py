@@ -305,3 +305,14 @@ def test_staging_folder_never_remains_after_success(tmp_path, dump):
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["map.npz", "map.pgm", "map.png", "map.yaml"]
     assert all(Path(p).parent == tmp_path / "out" for p in result.files)
     assert json.loads(json.dumps(result.records[5].report))["yaml"].endswith("out/map.yaml")
+
+
+def test_tum_quaternion_at_1e308_warns_nothing(tmp_path):
+    from stages.io.trajectory import read_tum_trajectory
+
+    path = tmp_path / "t.txt"
+    path.write_text("1 0 0 0 0 0 1e308 1\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # bench/fuzz.py found an overflow RuntimeWarning printed before the error
+        with pytest.raises(InputFileError, match=r"t.txt:1: quaternion is not unit length \(\|q\| = inf\)"):
+            read_tum_trajectory(path)

@@ -69,7 +69,8 @@ def read_tum_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
         Camera→world rotations.
     """
     rows, lines = read_fixed_table(path, 8, "a TUM pose (timestamp tx ty tz qx qy qz qw)")
-    norms = np.linalg.norm(rows[:, 4:8], axis=1)
+    with np.errstate(over="ignore"):  # a 1e308 component: |q| = inf, reported below
+        norms = np.linalg.norm(rows[:, 4:8], axis=1)
     bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-2)
     if bad.size:
         raise InputFileError(path, f"quaternion is not unit length (|q| = {norms[bad[0]]:.4g})",
@@ -309,7 +310,8 @@ def read_pose_table(path: str | Path) -> tuple[np.ndarray | None, np.ndarray, np
         return read_tum_trajectory(path)
     rows, lines = read_fixed_table(path, (7, 12, 16), "a pose (7: tx ty tz qx qy qz qw, 12: 3x4, 16: 4x4)")
     if rows.shape[1] == 7:
-        norms = np.linalg.norm(rows[:, 3:7], axis=1)
+        with np.errstate(over="ignore"):
+            norms = np.linalg.norm(rows[:, 3:7], axis=1)
         bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-2)
         if bad.size:
             raise InputFileError(path, f"quaternion is not unit length (|q| = {norms[bad[0]]:.4g})", int(lines[bad[0]]))
