@@ -41,6 +41,17 @@ from .logodds_state import _flat_state, _row_bands, exact_in_float32, new_state
 LOGODDS_MAX_CELLS = 100_000_000
 
 
+def _checked_beams(origin_cells, indptr, end_cells, end_kind) -> tuple[np.ndarray, ...]:
+    """The beams as the kernel's contiguous arrays, their lengths checked."""
+    origin_cells = np.ascontiguousarray(origin_cells, np.int64).reshape(-1, 2)
+    end_cells = np.ascontiguousarray(end_cells, np.int64).reshape(-1, 2)
+    end_kind = np.ascontiguousarray(end_kind, np.uint8)
+    indptr = np.ascontiguousarray(indptr, np.int64)
+    if len(indptr) != len(origin_cells) + 1 or indptr[-1] != len(end_cells) or len(end_kind) != len(end_cells):
+        raise ValueError("indptr does not match origin_cells / end_cells / end_kind")
+    return origin_cells, indptr, end_cells, end_kind
+
+
 def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.ndarray, end_kind: np.ndarray, *,
                  logodds: np.ndarray, stamp: np.ndarray, cast: np.ndarray, frame_offset: int = 0,
                  l_occ: float = 1.0, l_free: float = -1.0, l0: float = 0.0, half_alpha_cells: float = 1.0,
@@ -99,12 +110,7 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
     n_occupied, n_free : int
         Number of occupied and free updates made.
     """
-    origin_cells = np.ascontiguousarray(origin_cells, np.int64).reshape(-1, 2)
-    end_cells = np.ascontiguousarray(end_cells, np.int64).reshape(-1, 2)
-    end_kind = np.ascontiguousarray(end_kind, np.uint8)
-    indptr = np.ascontiguousarray(indptr, np.int64)
-    if len(indptr) != len(origin_cells) + 1 or indptr[-1] != len(end_cells) or len(end_kind) != len(end_cells):
-        raise ValueError("indptr does not match origin_cells / end_cells / end_kind")
+    origin_cells, indptr, end_cells, end_kind = _checked_beams(origin_cells, indptr, end_cells, end_kind)
     if not (cast.dtype == np.int32 and cast.shape == logodds.shape):
         raise ValueError("cast must be an int32 grid of the shape of logodds")
     if not l_min <= l0 <= l_max:
