@@ -265,5 +265,6 @@ def test_reference_heights_names_a_bad_reference():
 
 
 def test_class_counts():
-    assert class_counts(np.array([OBSTACLE, GROUND, GROUND, IGNORED, IGNORED, IGNORED], np.uint8)) == {
-        "obstacle": 1, "ground": 2, "ignored": 3}
+    # four of each kind would hide a flipped comparison (== for !=), so the counts differ from the rest's
+    assert class_counts(np.array([OBSTACLE, GROUND, GROUND] + [IGNORED] * 4, np.uint8)) == {
+        "obstacle": 1, "ground": 2, "ignored": 4}
