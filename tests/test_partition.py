@@ -209,3 +209,21 @@ def test_tiles_must_be_positive(demo_scans) -> None:
     geometry = logodds_geometry(demo_scans, resolution=0.05, padding=0.5, z_max=6.0)
     with pytest.raises(ValueError, match="tiles must be at least 1"):
         map_logodds_tiled(demo_scans, geometry, tiles=0)
+
+
+def _partitioned_in_a_task(cloud: PointMap, geometry) -> np.ndarray:
+    from stages.grid.partition import partition_executor
+
+    with partition_executor("dask", 2) as executor:
+        counters, _ = count_partitioned(cloud, geometry, chunks=2, executor=executor)
+    return counters.visit
+
+
+def test_dask_partitions_inside_a_dask_task_do_not_deadlock(demo_cloud) -> None:
+    # a batch run on a one-thread worker submits its chunks to the same cluster: the task must secede
+    distributed = pytest.importorskip("distributed")
+    geometry, serial, _ = _serial(demo_cloud, True)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
+        visit = client.submit(_partitioned_in_a_task, demo_cloud, geometry, pure=False).result(timeout=120)
+    np.testing.assert_array_equal(visit, serial.visit)

@@ -148,9 +148,9 @@ def partition_executor(kind: str, workers: int) -> Iterator[object | None]:
     Parameters
     ----------
     kind : str
-        ``"local"``: None (a process pool of ``workers``); ``"dask"``: the current ``dask.distributed``
-        client when there is one (as inside a Dask batch), else a ``LocalCluster`` of ``workers`` processes,
-        closed on exit.
+        ``"local"``: None (a process pool of ``workers``); ``"dask"``: inside a Dask task (a Dask batch),
+        a ``worker_client`` (the task secedes while it waits); else the current ``dask.distributed`` client
+        when there is one, else a ``LocalCluster`` of ``workers`` processes, closed on exit.
     workers : int
         Worker processes to start.
 
@@ -167,6 +167,15 @@ def partition_executor(kind: str, workers: int) -> Iterator[object | None]:
         import distributed
     except ImportError:
         raise ValueError("partition_executor dask needs Dask distributed: pip install 'cloudgrid[dask]'") from None
+    try:
+        distributed.get_worker()
+        on_worker = True
+    except ValueError:
+        on_worker = False
+    if on_worker:  # inside a Dask task: secede from the worker's thread pool while the chunks run (no deadlock)
+        with distributed.worker_client() as client:
+            yield client
+        return
     try:
         current = distributed.get_client()
     except ValueError:  # no client in this process
