@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 from pathlib import Path
 
 import cv2
@@ -410,10 +411,15 @@ def test_eval_stages_run_in_a_pipeline_and_report(tmp_path: Path) -> None:
     assert (out / "navigability.png").is_file()
     nav = json.loads((out / "navigability.json").read_text())
     assert nav["traversable_fraction"] > 0.9 and nav["segments"] == len(nav["segments_traversable"])
-    # compare a rerun against the stored map: load.reference_map feeds eval.compare's reference
+    # compare a rerun against the stored map: load.reference_map feeds eval.compare's reference (a copy: a run
+    # may not overwrite a file it reads, and this run exports room.yaml again)
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    for name in ("room.yaml", "room.pgm"):
+        shutil.copy(out / name, ref / name)
     lines: list[str] = []
     result = run(room_pipeline(out, [
-        {"stage": "load.reference_map", "params": {"path": str(out / "room.yaml")}},
+        {"stage": "load.reference_map", "params": {"path": str(ref / "room.yaml")}},
         {"stage": "eval.compare", "params": {"metrics": "self.json", "overlay": "self.png"}}]),
         cache_dir=tmp_path / "cache", echo=lines.append)
     record = result.records[-1]
