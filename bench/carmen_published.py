@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from pipeline.runner import run
-from stages.eval import compare_maps
+from stages.eval.metrics import compare_maps
 from stages.io.map_image import read_map_image
 
 ROOT = Path(__file__).resolve().parents[1]

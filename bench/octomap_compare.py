@@ -25,9 +25,8 @@ DUMP = ROOT.parent / "shared" / "data" / "orbslam2_seed" / "kitti00"
 
 
 def load_cloud():
-    from stages.load import load_orbslam_dump
-
-    from stages.transform import to_ground_frame
+    from stages.io.orbslam import load_orbslam_dump
+    from stages.transform.frames import to_ground_frame
 
     cloud, _ = load_orbslam_dump(DUMP / "kitti_00_key_frame_trajectory.txt",
                                  DUMP / "kitti_00_map_pts_and_keyframes.txt")
@@ -35,7 +34,7 @@ def load_cloud():
 
 
 def octomap_2d(octomap, cloud, resolution: float, geometry):
-    from stages.types import FREE, OCCUPIED, UNKNOWN
+    from stages.model import FREE, OCCUPIED, UNKNOWN
 
     tree = octomap.OcTree(resolution)
     indptr = cloud.frame_indptr()
@@ -77,9 +76,8 @@ def main() -> None:
     if not DUMP.is_dir():
         print(f"{DUMP} is absent")
         sys.exit(0)
-    from stages.types import FREE, OCCUPIED
-
     from stages.grid import auto_geometry
+    from stages.model import FREE, OCCUPIED
 
     cloud = load_cloud()
     if args.keyframes:

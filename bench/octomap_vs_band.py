@@ -69,7 +69,7 @@ def main() -> None:
     parser.add_argument("--resolution", type=float, default=0.05)
     parser.add_argument("--json", help="write the results here too")
     args = parser.parse_args()
-    from stages.eval import compare_maps
+    from stages.eval.metrics import compare_maps
     from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
 
     band = (0.10, 0.60)

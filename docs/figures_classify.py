@@ -15,9 +15,9 @@ import cv2
 import numpy as np
 
 from pipeline.runner import run
-from stages.eval import path_occupancy
-from stages.export import preview_image
-from stages.types import OCCUPIED, TernaryGrid
+from stages.eval.navigability import path_occupancy
+from stages.io.png import preview_image
+from stages.model import OCCUPIED, TernaryGrid
 
 DOCS = Path(__file__).resolve().parent
 CONFIG = DOCS.parent / "configs" / "kitti00.yaml"

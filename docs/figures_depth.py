@@ -23,8 +23,8 @@ sys.path.insert(0, str(ROOT))
 
 from bench.carmen_all import DATA, map_all  # noqa: E402
 from pipeline.runner import run  # noqa: E402
-from stages.export import preview_image  # noqa: E402
-from stages.types import FREE, OCCUPIED, UNKNOWN, TernaryGrid  # noqa: E402
+from stages.io.png import preview_image  # noqa: E402
+from stages.model import FREE, OCCUPIED, UNKNOWN, TernaryGrid  # noqa: E402
 
 COLOURS = {FREE: (255, 255, 255), UNKNOWN: (205, 205, 205), OCCUPIED: (0, 0, 0)}
 INK = (40, 40, 40)

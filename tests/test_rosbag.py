@@ -31,14 +31,10 @@ from stages.grid.logodds import logodds_geometry, map_logodds
 from stages.io.ros_messages import depth_image, laserscan_ranges, pointcloud2_xyz
 from stages.io.ros_tf import TfBuffer, jump_outliers, rigid_matrix
 from stages.io.rosbag import read_bag
+from stages.synthetic.generate import generate
+from stages.synthetic.sensors import DepthCamera
 from stages.transform.depth import depth_to_points
 from stages.transform.lidar import build_scan_map
-
-try:
-    from stages.synthetic.generate import generate
-    from stages.synthetic.sensors import DepthCamera
-except ImportError:  # before the synthetic scene moved
-    from stages.scene import DepthCamera, generate
 
 T0 = 1_700_000_000.0  # the bags' clock starts here (seconds)
 CAMERA = DepthCamera(160, 120, 131.25, 131.25, 79.5, 59.5, 0.4, 6.0)
