@@ -44,6 +44,16 @@ def slope_angles(points: np.ndarray, *, up: tuple[float, float, float] = (0.0, 0
     -------
     (N,) float64
         Angles, degrees in [0, 90]; NaN for points with too few neighbours (all NaN for < 3 points).
+
+    Examples
+    --------
+    A 3x3 patch of floor is horizontal (0°), the same patch stood up as a wall vertical (90°):
+
+    >>> floor = np.array([[x, y, 0.0] for x in range(3) for y in range(3)])
+    >>> slope_angles(floor, max_nn=4).round(1).tolist()
+    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    >>> slope_angles(floor[:, [0, 2, 1]], max_nn=4).round(1).tolist()
+    [90.0, 90.0, 90.0, 90.0, 90.0, 90.0, 90.0, 90.0, 90.0]
     """
     import open3d as o3d
 
@@ -128,6 +138,20 @@ def per_frame_slope_angles(cloud: PointMap, *, radius: float | None, max_nn: int
         Per point, the sum of the angles (degrees) the frames that observe it found.
     votes : (P,) int64
         Per point, how many frames found an angle.
+
+    Examples
+    --------
+    Two frames both see the same 3x3 wall (90° each); a third sees only 2 of its points and abstains:
+
+    >>> from stages.model import PointMap
+    >>> wall = np.array([[x, 0.0, z] for x in range(3) for z in range(3)])
+    >>> obs_frame = np.repeat(np.arange(3, dtype=np.int32), [9, 9, 2])
+    >>> obs_point = np.r_[np.arange(9), np.arange(9), [0, 1]].astype(np.int32)
+    >>> cloud = PointMap(np.zeros(3), np.zeros((3, 3)), np.repeat(np.eye(3)[None], 3, 0), wall,
+    ...                  np.zeros(9, np.uint8), obs_frame, obs_point)
+    >>> theta_sum, votes = per_frame_slope_angles(cloud, radius=None, max_nn=4, min_points=3)
+    >>> theta_sum.round(1).tolist()[:2], votes.tolist()
+    ([180.0, 180.0], [2, 2, 2, 2, 2, 2, 2, 2, 2])
     """
     indptr = cloud.frame_indptr()
     theta_sum = np.zeros(cloud.n_points)

@@ -36,6 +36,19 @@ def voxel_downsample(cloud: PointMap, voxel_size: float) -> tuple[PointMap, dict
         One point per occupied voxel.
     report : dict
         ``points_before``, ``points_after``.
+
+    Examples
+    --------
+    Two points share the voxel [0, 1)²: they merge into their centroid, with the lower class (0, obstacle);
+    the third point is alone in its voxel:
+
+    >>> from stages.model import PointMap
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None],
+    ...                  np.array([[0.1, 0.1, 0.0], [0.2, 0.2, 0.0], [1.5, 0.5, 0.0]]), np.array([0, 2, 2], np.uint8),
+    ...                  np.zeros(3, np.int32), np.arange(3, dtype=np.int32))
+    >>> down, report = voxel_downsample(cloud, 1.0)
+    >>> sorted(zip(down.points.round(2).tolist(), down.point_class.tolist())), report
+    ([([0.15, 0.15, 0.0], 0), ([1.5, 0.5, 0.0], 2)], {'points_before': 3, 'points_after': 2})
     """
     if voxel_size <= 0:
         raise ValueError(f"voxel_size must be > 0 (got {voxel_size})")
@@ -121,6 +134,18 @@ def remove_outliers(cloud: PointMap, *, method: str = "statistical", nb_neighbor
         The points kept, with their observations.
     report : dict
         ``points_before``, ``points_after``.
+
+    Examples
+    --------
+    With ``radius`` 0.5 and 2 neighbours needed, the three close points stay and the far one goes:
+
+    >>> from stages.model import PointMap
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None],
+    ...                  np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [5, 5, 5]]), np.zeros(4, np.uint8),
+    ...                  np.zeros(4, np.int32), np.arange(4, dtype=np.int32))
+    >>> kept, report = remove_outliers(cloud, method="radius", nb_points=2, radius=0.5)
+    >>> kept.points.tolist(), report
+    ([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0]], {'points_before': 4, 'points_after': 3})
     """
     if method not in ("statistical", "radius", "both"):
         raise ValueError(f"method must be 'statistical', 'radius' or 'both' (got {method!r})")

@@ -48,6 +48,17 @@ def canny_boundary(cells: np.ndarray, *, low: float = 350.0) -> np.ndarray:
     -------
     (H, W) bool
         The edge cells.
+
+    Examples
+    --------
+    A free|occupied step is a strong edge (marked on the free cell beside it); a free|unknown step alone is weak
+    and is dropped:
+
+    >>> free_occ = np.array([[0, 0, 100]] * 3, np.int8)
+    >>> canny_boundary(free_occ).astype(int).tolist()
+    [[0, 1, 0], [0, 1, 0], [0, 1, 0]]
+    >>> int(canny_boundary(np.array([[0, 0, -1]] * 3, np.int8)).sum())
+    0
     """
     import cv2
 
@@ -75,6 +86,16 @@ def evidence_boundary(cells: np.ndarray, occupied_evidence: np.ndarray, *, radiu
     -------
     (H, W) bool
         The border cells to close.
+
+    Examples
+    --------
+    The free column next to the unknown one is border; only its cell within one cell of the hit is closed:
+
+    >>> cells = np.array([[0, 0, -1]] * 3, np.int8)
+    >>> hits = np.zeros((3, 3), bool)
+    >>> hits[0, 2] = True
+    >>> evidence_boundary(cells, hits, radius=1).astype(int).tolist()
+    [[0, 1, 0], [0, 0, 0], [0, 0, 0]]
     """
     import cv2
 

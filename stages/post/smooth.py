@@ -28,6 +28,17 @@ def smooth_counters(visit: np.ndarray, occupied: np.ndarray, *, kernel_size: int
     -------
     visit, occupied : (H, W) float32
         The smoothed counters (votes).
+
+    Examples
+    --------
+    A 3-cell kernel with sigma 0 has OpenCV's weights 1/4, 1/2, 1/4 per axis, so one cell of 4 visits
+    spreads to 1 at the centre, 0.5 beside it and 0.25 at the corners (the total is kept):
+
+    >>> visit = np.zeros((3, 3))
+    >>> visit[1, 1] = 4
+    >>> v, o = smooth_counters(visit, visit / 2)
+    >>> v.tolist(), float(o.sum())
+    ([[0.25, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 0.25]], 2.0)
     """
     import cv2
 
