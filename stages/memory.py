@@ -35,6 +35,9 @@ class MemoryLimitError(ValueError):
 def available_memory() -> int:
     """The RAM available now, in bytes: ``MemAvailable`` of ``/proc/meminfo`` (else the physical RAM), or the
     process's address-space limit (``RLIMIT_AS``) when that is lower.
+
+    >>> 0 < available_memory() <= os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    True
     """
     ram = _ram_available()
     try:
@@ -61,19 +64,37 @@ def _ram_available() -> int:
 
 
 def default_memory_limit() -> int:
-    """Half the available RAM, in bytes."""
+    """Half the available RAM, in bytes.
+
+    >>> abs(default_memory_limit() - available_memory() // 2) < 2**28  # (MemAvailable moves a little)
+    True
+    """
     return available_memory() // 2
 
 
 def current_memory_limit() -> int:
-    """The limit in force: the one set by :func:`memory_limit`, else :func:`default_memory_limit`."""
+    """The limit in force: the one set by :func:`memory_limit`, else :func:`default_memory_limit`.
+
+    >>> with memory_limit(1000):
+    ...     current_memory_limit()
+    1000
+    """
     limit = _LIMIT.get()
     return default_memory_limit() if limit is None else limit
 
 
 @contextlib.contextmanager
 def memory_limit(max_bytes: int | None) -> Iterator[None]:
-    """Set the memory limit (bytes; None: the default) inside the ``with`` block."""
+    """Set the memory limit (bytes; None: the default) inside the ``with`` block.
+
+    Blocks nest; leaving one restores the limit outside it:
+
+    >>> with memory_limit(2000):
+    ...     with memory_limit(500):
+    ...         inner = current_memory_limit()
+    ...     inner, current_memory_limit()
+    (500, 2000)
+    """
     token = _LIMIT.set(max_bytes)
     try:
         yield
@@ -104,6 +125,17 @@ def check_memory(n_bytes: float, what: str, hint: str = "") -> None:
         What would be allocated (``"a 19000x19000 grid"``).
     hint : str
         What to do instead, appended to the message.
+
+    Examples
+    --------
+    The limit itself is allowed; one byte more is refused:
+
+    >>> with memory_limit(2048):
+    ...     check_memory(2048, "grid")
+    ...     check_memory(2049, "grid", "coarsen")
+    Traceback (most recent call last):
+    ...
+    stages.memory.MemoryLimitError: grid needs about 2 kB, over the memory limit 2 kB (max_memory); coarsen
     """
     limit = current_memory_limit()
     if n_bytes > limit:

@@ -136,7 +136,11 @@ class PointMap:
 
 
 def sort_observations(obs_frame: np.ndarray, obs_point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Return the observation links sorted by frame (then point), as int32."""
+    """Return the observation links sorted by frame (then point), as int32.
+
+    >>> sort_observations(np.array([1, 0, 1]), np.array([5, 7, 2]))
+    (array([0, 1, 1], dtype=int32), array([7, 2, 5], dtype=int32))
+    """
     order = np.lexsort((obs_point, obs_frame))
     return obs_frame[order].astype(np.int32), obs_point[order].astype(np.int32)
 

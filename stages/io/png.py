@@ -85,6 +85,14 @@ def png_bytes(image: np.ndarray) -> bytes:
     -------
     bytes
         The PNG file's content.
+
+    Examples
+    --------
+    >>> import cv2
+    >>> image = np.array([[0, 128, 255]], np.uint8)
+    >>> data = png_bytes(image)
+    >>> data[1:4], cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED).tolist()
+    (b'PNG', [[0, 128, 255]])
     """
     import cv2
 
@@ -108,5 +116,13 @@ def write_png(path: str | Path, image: np.ndarray) -> Path:
     -------
     Path
         ``path``.
+
+    Examples
+    --------
+    >>> import cv2, tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = write_png(Path(d) / "map.png", np.full((2, 3, 3), 205, np.uint8))
+    ...     cv2.imread(str(path)).shape, int(cv2.imread(str(path))[1, 2, 0])
+    ((2, 3, 3), 205)
     """
     return atomic_write_bytes(path, png_bytes(image))
