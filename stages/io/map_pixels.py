@@ -32,6 +32,15 @@ def check_nav2_version(nav2: str) -> str:
     -------
     str
         ``nav2``.
+
+    Examples
+    --------
+    >>> check_nav2_version("humble")
+    'humble'
+    >>> check_nav2_version("iron")
+    Traceback (most recent call last):
+    ...
+    ValueError: 'nav2' must be one of ('jazzy', 'humble') (got 'iron')
     """
     if nav2 not in NAV2_VERSIONS:
         raise ValueError(f"'nav2' must be one of {NAV2_VERSIONS} (got {nav2!r})")

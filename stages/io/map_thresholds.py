@@ -111,6 +111,16 @@ def check_scale_thresholds(free_thresh: float, occupied_thresh: float) -> None:
     ----------
     free_thresh, occupied_thresh : float
         The map YAML's thresholds.
+
+    Examples
+    --------
+    The bounds 0 and 1 are allowed; equal thresholds are not:
+
+    >>> check_scale_thresholds(0.0, 1.0)
+    >>> check_scale_thresholds(0.5, 0.5)
+    Traceback (most recent call last):
+    ...
+    ValueError: need 0 <= free_thresh < occupied_thresh <= 1 on occupancy (got free_thresh=0.5, occupied_thresh=0.5)
     """
     _check_order(free_thresh, occupied_thresh)
 

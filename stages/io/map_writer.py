@@ -144,6 +144,14 @@ def write_pgm(path: str | Path, image: np.ndarray, comment: str = "") -> Path:
     -------
     Path
         ``path``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     data = write_pgm(Path(d) / "map.pgm", np.array([[0, 205, 254]], np.uint8)).read_bytes()
+    >>> data[:11].split(), list(data[11:])
+    ([b'P5', b'3', b'1', b'255'], [0, 205, 254])
     """
     return atomic_write_bytes(path, pgm_bytes(image, comment))
 
@@ -272,6 +280,23 @@ def write_map_server(ternary: TernaryGrid, yaml_path: str | Path, *, mode: str =
     -------
     tuple of Path
         ``(yaml_path, image_path)``.
+
+    Examples
+    --------
+    In ``raw`` mode a pixel is Nav2's value: occupied 100, a free cell of p_free 0.75 ``100·(1 − 0.75) = 25``,
+    p_free 1 gives 0, unknown 255; the top image row is the map's last row:
+
+    >>> import tempfile
+    >>> from stages.model import UNKNOWN
+    >>> cells = np.array([[FREE, UNKNOWN], [OCCUPIED, FREE]], np.int8)
+    >>> grid = TernaryGrid(GridGeometry(0.5, -1.0, 0.05, 2, 2), cells, np.array([[1, np.nan], [0, 0.75]], np.float32))
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     yaml_path, image_path = write_map_server(grid, Path(d) / "map", mode="raw")
+    ...     text, pixels = yaml_path.read_text(), list(image_path.read_bytes()[-4:])
+    >>> yaml_path.name, image_path.name, pixels
+    ('map.yaml', 'map.pgm', [100, 25, 0, 255])
+    >>> [line for line in text.splitlines() if line.startswith(("origin", "mode"))]
+    ['mode: raw', 'origin: [0.5, -1.0, 0.0]']
     """
     free_thresh, occupied_thresh = saver_thresholds(mode, free_thresh, occupied_thresh)
     if mode == "trinary":
@@ -316,6 +341,17 @@ def write_map_npz(path: str | Path, ternary: TernaryGrid, counters: CounterGrid 
     -------
     Path
         ``path``. :func:`stages.io.map_reader.read_map_trajectory` reads its ``frame_xy`` back.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from stages.model import UNKNOWN
+    >>> grid = TernaryGrid(GridGeometry(0.5, -1.0, 0.05, 2, 1), np.array([[FREE, UNKNOWN]], np.int8),
+    ...                    np.array([[0.75, np.nan]], np.float32))
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     with np.load(write_map_npz(Path(d) / "map.npz", grid)) as z:
+    ...         sorted(z.files), z["ternary"].tolist(), z["origin"].tolist(), float(z["resolution"])
+    (['frame_xy', 'origin', 'p_free', 'resolution', 'ternary'], [[0, -1]], [0.5, -1.0], 0.05)
     """
     g = ternary.geometry
     arrays = {"p_free": ternary.p_free, "ternary": ternary.cells, "frame_xy": ternary.frame_xy,
