@@ -107,7 +107,7 @@ def _check_pose_and_ranges(table: LaserTable, path: str | Path, keep: np.ndarray
 
 def read_carmen(path: str | Path, *, laser: str = "FLASER", max_range: float | None = None, stride: int = 1,
                 rear_yaw_offset: float = 0.0) -> tuple[LaserScans, dict]:
-    """Read the scans of one laser of a CARMEN log (plain, gzip or bzip2).
+    r"""Read the scans of one laser of a CARMEN log (plain, gzip or bzip2).
 
     ``FLASER`` (front) and ``RLASER`` (rear): beams start at −90° (the right) and run counter-clockwise
     (:func:`carmen_angle_increment`); the beam count comes from each line, and all lines of one laser must
@@ -147,6 +147,22 @@ def read_carmen(path: str | Path, *, laser: str = "FLASER", max_range: float | N
     InputFileError
         ``path:line`` for a malformed line (a non-number, a wrong count, a NaN pose, a negative range),
         ``path`` when the log has no such scans or mixes beam counts (FLASER) or resolutions (ROBOTLASER).
+
+    Examples
+    --------
+    Two FLASER scans of 3 beams (−90°, 0°, +90°); the default max range is 98 % of the largest reading
+    (0.98 · 81.91 m), so 81.91 is a no return; the second line has no timestamp and gets its index:
+
+    >>> import tempfile
+    >>> log = b"FLASER 3 1 2 81.91 0.5 0.25 0 0 0 0 12.5 host 12.6\nFLASER 3 1 2 3 0.5 0.25 0 0 0 0\n"
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = Path(d) / "run.log"
+    ...     _ = path.write_bytes(log)
+    ...     scans, report = read_carmen(path)
+    >>> scans.ranges.tolist(), scans.scan_time.tolist(), scans.sensor_position[:, :2].tolist()
+    ([[1.0, 2.0, inf], [1.0, 2.0, 3.0]], [12.5, 1.0], [[0.5, 0.25], [0.5, 0.25]])
+    >>> round(math.degrees(scans.angle_increment), 6), report["max_range"], report["no_return"]
+    (90.0, 80.272, 1)
     """
     if laser not in LASERS:
         raise ValueError(f"laser must be one of {', '.join(map(repr, LASERS))} (got {laser!r})")

@@ -38,7 +38,15 @@ class LaserTable:
 
 
 def read_log(path: str | Path) -> bytes:
-    """The log's text: plain, gzip (by :func:`~stages.io.text.read_bytes`) or bzip2 (``.bz2`` or its magic)."""
+    """The log's text: plain, gzip (by :func:`~stages.io.text.read_bytes`) or bzip2 (``.bz2`` or its magic).
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = Path(d) / "run.clf.bz2"
+    ...     _ = path.write_bytes(bz2.compress(b"FLASER 1 2.5 0 0 0 0 0 0"))
+    ...     read_log(path)
+    b'FLASER 1 2.5 0 0 0 0 0 0'
+    """
     data = read_bytes(path)
     if Path(path).suffix == ".bz2" or data[:3] == b"BZh":
         try:
@@ -49,7 +57,16 @@ def read_log(path: str | Path) -> bytes:
 
 
 def laser_table(data: bytes, path: str | Path, laser: str) -> LaserTable:
-    """Parse the ``laser`` lines of a log's text into one ragged table (host names dropped)."""
+    r"""Parse the ``laser`` lines of a log's text into one ragged table (host names dropped).
+
+    Line 1 (with ``ipc_timestamp host logger_timestamp``) keeps 12 numbers, line 3 (without) 10; other
+    records are skipped:
+
+    >>> log = b"FLASER 3 1 2 81.91 0.5 0.25 0 0 0 0 12.5 host 12.6\nODOM 1 2 3\nFLASER 3 1 2 3 0.5 0.25 0 0 0 0\n"
+    >>> table = laser_table(log, "run.log", "FLASER")
+    >>> table.starts.tolist(), table.present.tolist(), table.has_host.tolist(), table.file_lines.tolist()
+    ([0, 12], [12, 10], [True, False], [1, 3])
+    """
     found = list(_LASER_LINE.finditer(data))
     matches = [m for m in found if m.group(1) == laser.encode()]
     if not matches:
@@ -78,7 +95,16 @@ def laser_table(data: bytes, path: str | Path, laser: str) -> LaserTable:
 
 def line_counts(table: LaserTable, path: str | Path, at: np.ndarray, room: np.ndarray, what: str,
             minimum: int) -> np.ndarray:
-    """The integer counts ``values[at]``: at least ``minimum``, at most ``room`` (the numbers after them)."""
+    r"""The integer counts ``values[at]``: at least ``minimum``, at most ``room`` (the numbers after them).
+
+    >>> table = laser_table(b"FLASER 3 1 2 3 0 0 0 0 0 0\nFLASER 9 1 2\n", "run.log", "FLASER")
+    >>> line_counts(table, "run.log", table.starts[:1], table.present[:1] - 1, "beam count", 1).tolist()
+    [3]
+    >>> line_counts(table, "run.log", table.starts, table.present - 1, "beam count", 1)
+    Traceback (most recent call last):
+    ...
+    stages.errors.InputFileError: run.log:2: beam count 9 is more than the 2 numbers after it
+    """
     n = table.values[np.minimum(at, table.values.size - 1)]
     bad = np.flatnonzero((at >= table.starts + table.present) | ~np.isfinite(n) | (n < minimum) | (n != np.round(n)))
     if bad.size:
@@ -94,8 +120,14 @@ def line_counts(table: LaserTable, path: str | Path, at: np.ndarray, room: np.nd
 
 
 def bad_tail(table: LaserTable, need: np.ndarray) -> tuple[int, str] | None:
-    """The first line that does not hold ``need`` numbers then ``timestamp host logger_timestamp`` (or,
+    r"""The first line that does not hold ``need`` numbers then ``timestamp host logger_timestamp`` (or,
     without a host name, at most a timestamp), with what should end it; None when all do.
+
+    A line with a host name needs exactly 2 numbers more (its timestamps); one without, 0 or 1:
+
+    >>> table = laser_table(b"FLASER 1 2 0 0 0 0 0 0 7.5 host 7.6\nFLASER 1 2 0 0 0 0 0 0 7.7\n", "run.log", "FLASER")
+    >>> bad_tail(table, np.array([8, 8])), bad_tail(table, np.array([9, 9]))
+    (None, (0, 'ipc_timestamp host logger_timestamp'))
     """
     present = table.present
     wrong = np.where(table.has_host, present != need + 2, (present < need) | (present > need + 1))
@@ -106,7 +138,12 @@ def bad_tail(table: LaserTable, need: np.ndarray) -> tuple[int, str] | None:
 
 
 def line_timestamps(table: LaserTable, keep: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """The number at offset ``at`` of each kept line where it is there and finite, else the line's index."""
+    r"""The number at offset ``at`` of each kept line where it is there and finite, else the line's index.
+
+    >>> table = laser_table(b"FLASER 1 2 0 0 0 0 0 0 7.5 host 7.6\nFLASER 1 2 0 0 0 0 0 0\n", "run.log", "FLASER")
+    >>> line_timestamps(table, np.array([0, 1]), np.array([8, 8])).tolist()
+    [7.5, 1.0]
+    """
     values, starts = table.values, table.starts
     has_ts = table.present[keep] >= at + 1
     times = np.where(has_ts, values[np.minimum(starts[keep] + at, values.size - 1)], np.nan)
@@ -117,6 +154,14 @@ def encode_ranges(ranges: np.ndarray, max_range: float | np.ndarray | None) -> t
     """REP 117 ranges (float32: ``+inf`` no return at or beyond the max range, NaN invalid) and that range.
 
     ``max_range`` is one value, one per scan (S, 1), or None: 98 % of the largest reading.
+
+    The default threshold here is 0.98 · 81.91 = 80.2718 m, so 81.91 is a no return; 0 and NaN are invalid:
+
+    >>> ranges, threshold = encode_ranges(np.array([[1.0, 0.0, 81.91, np.nan]]), None)
+    >>> ranges.tolist(), round(float(threshold), 4)
+    ([[1.0, nan, inf, nan]], 80.2718)
+    >>> encode_ranges(np.array([[1.0, 2.0]]), 2.0)[0].tolist()
+    [[1.0, inf]]
     """
     largest = float(np.nanmax(ranges)) if np.isfinite(ranges).any() else 0.0
     threshold = np.asarray(0.98 * largest if max_range is None else max_range, np.float64)

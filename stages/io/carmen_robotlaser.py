@@ -137,7 +137,21 @@ def beam_grid(start_angles: np.ndarray, resolution: float) -> tuple[float, int, 
 
 def robot_laser_scans(table: LaserTable, path: str | Path, laser: str, max_range: float | None, keep: np.ndarray
                  ) -> tuple[LaserScans, dict]:
-    """The kept ROBOTLASER lines as scans on one beam fan (:func:`beam_grid`); beams a scan lacks are NaN."""
+    """The kept ROBOTLASER lines as scans on one beam fan (:func:`beam_grid`); beams a scan lacks are NaN.
+
+    One record: 3 beams 90° apart from −90°, maximum_range 8 m (so the 8.0 reading is a no return), the
+    laser 0.1 m ahead of the robot:
+
+    >>> from .carmen_lines import laser_table
+    >>> line = (b"ROBOTLASER1 0 -1.570796 3.141593 1.570796 8.0 0.01 0 3 1.0 2.0 8.0 0 "
+    ...         b"0.1 0.0 0.0 0.0 0.0 0.0 0 0 0 0 0 5.0 host 5.1")
+    >>> table = laser_table(line, "run.clf", "ROBOTLASER1")
+    >>> scans, report = robot_laser_scans(table, "run.clf", "ROBOTLASER1", None, np.arange(1))
+    >>> scans.ranges.tolist(), scans.scan_time.tolist(), round(math.degrees(scans.angle_min), 3)
+    ([[1.0, 2.0, inf]], [5.0], -90.0)
+    >>> report["max_range"], report["no_return"], report["laser_offset"]
+    (8.0, 1, [0.1, 0.0, 0.0])
+    """
     rec = _robot_fields(table, path, laser, keep)
     resolution = float(rec.resolution[0])
     try:
