@@ -33,6 +33,17 @@ def similarity_from_trajectories(map_xy: np.ndarray, ref_xy: np.ndarray, *, esti
     transform : (3, 3) float64
     report : dict
         ``scale``, ``rotation_deg``, ``translation`` and ``rmse`` (reference units) of the fit.
+
+    Examples
+    --------
+    The reference's trajectory is the map's turned by 90°, doubled and shifted by (1, 1):
+
+    >>> transform, report = similarity_from_trajectories(np.array([[0, 0], [1, 0], [1, 1.0]]),
+    ...                                                  np.array([[1, 1], [1, 3], [-1, 3.0]]))
+    >>> (transform.round(6) + 0.0).tolist()
+    [[0.0, -2.0, 1.0], [2.0, 0.0, 1.0], [0.0, 0.0, 1.0]]
+    >>> round(report["scale"], 6), round(report["rotation_deg"], 6), round(report["rmse"], 6)
+    (2.0, 90.0, 0.0)
     """
     from ..transform.similarity import umeyama
 
@@ -211,6 +222,19 @@ def align_by_image(map_grid: TernaryGrid, reference: TernaryGrid, *, resolution:
     ------
     ValueError
         A map with fewer than 3 occupied cells, or no start converging to a correlation ``min_score``.
+
+    Examples
+    --------
+    The same walls in two maps whose origins differ by (0.3, −0.2): the map is moved back by that:
+
+    >>> cells = np.full((20, 20), -1, np.int8)
+    >>> cells[2:18, 2:18] = 0
+    >>> cells[5, 5:15] = cells[5:15, 5] = cells[12, 8:11] = 100
+    >>> ref = TernaryGrid(GridGeometry(0.0, 0.0, 0.1, 20, 20), cells, np.zeros((20, 20), np.float32))
+    >>> run = TernaryGrid(GridGeometry(0.3, -0.2, 0.1, 20, 20), cells, np.zeros((20, 20), np.float32))
+    >>> transform, report = align_by_image(run, ref, angle_step_deg=90.0)
+    >>> (transform.round(2) + 0.0).tolist(), round(report["score"], 2)
+    ([[1.0, 0.0, -0.3], [0.0, 1.0, 0.2], [0.0, 0.0, 1.0]], 1.0)
     """
     res = resolution or max(map_grid.geometry.resolution, reference.geometry.resolution)
     map_lattice, map_img = _structure_on_lattice(map_grid, res)

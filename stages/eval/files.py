@@ -49,6 +49,18 @@ def overlay_image(comparison: Comparison, *, upscale: int = 1) -> np.ndarray:
     -------
     (H * upscale, W * upscale, 3) uint8
         BGR, :data:`OVERLAY_COLOURS`.
+
+    Examples
+    --------
+    Reference free / occupied / occupied, map unknown / occupied / free: amber, black, red:
+
+    >>> from .metrics import compare_maps
+    >>> from ..model import TernaryGrid
+    >>> g = GridGeometry(0.0, 0.0, 1.0, 3, 1)
+    >>> ref = TernaryGrid(g, np.array([[0, 100, 100]], np.int8), np.zeros((1, 3), np.float32))
+    >>> run = TernaryGrid(g, np.array([[-1, 100, 0]], np.int8), np.zeros((1, 3), np.float32))
+    >>> overlay_image(compare_maps(run, ref)).tolist()
+    [[[80, 190, 240], [0, 0, 0], [40, 40, 220]]]
     """
     m, r = comparison.map_cells, comparison.ref_cells
     img = np.empty((*m.shape, 3), np.uint8)
@@ -97,6 +109,17 @@ def comparison_record(comparison: Comparison, **about: object) -> dict:
     -------
     dict
         JSON-ready (NaN → None).
+
+    Examples
+    --------
+    >>> from .metrics import compare_maps
+    >>> from ..model import TernaryGrid
+    >>> g = GridGeometry(0.0, 0.0, 1.0, 3, 1)
+    >>> ref = TernaryGrid(g, np.array([[0, 100, 100]], np.int8), np.zeros((1, 3), np.float32))
+    >>> record = comparison_record(compare_maps(TernaryGrid(g, np.array([[-1, 100, 0]], np.int8),
+    ...                                                     np.zeros((1, 3), np.float32)), ref), map="run.yaml")
+    >>> list(record)[:2], record["metrics"]["recall"], record["lattice"]["width"], record["alignment"]["method"]
+    (['map', 'metrics'], 0.5, 3, 'none')
     """
     g = comparison.geometry
     return _json_value({
@@ -124,6 +147,19 @@ def write_comparison(comparison: Comparison, metrics_path: str | Path, overlay_p
     Returns
     -------
     metrics_path, overlay_path : Path
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from .metrics import compare_maps
+    >>> from ..model import TernaryGrid
+    >>> g = GridGeometry(0.0, 0.0, 1.0, 3, 1)
+    >>> ref = TernaryGrid(g, np.array([[0, 100, 100]], np.int8), np.zeros((1, 3), np.float32))
+    >>> run = TernaryGrid(g, np.array([[-1, 100, 0]], np.int8), np.zeros((1, 3), np.float32))
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     metrics_path, overlay_path = write_comparison(compare_maps(run, ref), Path(d) / "m.json", Path(d) / "o.png")
+    ...     json.loads(metrics_path.read_text())["metrics"]["precision"], cv2.imread(str(overlay_path)).shape
+    (1.0, (16, 48, 3))
     """
     record = comparison_record(comparison, **about)
     ok, png = cv2.imencode(".png", overlay_image(comparison, upscale=_auto_upscale(comparison.geometry)))
@@ -190,6 +226,21 @@ def compare_map_files(map_yaml: str | Path, ref_yaml: str | Path, *, ref_picture
     InputFileError
         A map that cannot be read, has no known cell or (``similarity``) no trajectory, or a comparison
         that fails (naming both files).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from ..io.map_writer import write_map_server
+    >>> from ..model import TernaryGrid
+    >>> g = GridGeometry(0.0, 0.0, 0.05, 3, 1)
+    >>> ref_grid = TernaryGrid(g, np.array([[0, 100, 100]], np.int8), np.zeros((1, 3), np.float32))
+    >>> run_grid = TernaryGrid(g, np.array([[-1, 100, 0]], np.int8), np.zeros((1, 3), np.float32))
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     ref, _ = write_map_server(ref_grid, Path(d) / "ref")
+    ...     run, _ = write_map_server(run_grid, Path(d) / "run")
+    ...     comparison, metrics_path, overlay_path = compare_map_files(run, ref, output_dir=d)
+    >>> metrics_path.name, round(comparison.metrics["completeness"], 4), comparison.metrics["recall"]
+    ('run_vs_ref.json', 0.6667, 0.5)
     """
     # imported here: stages.io.map_reader resamples rotated maps with stages.eval.resample
     from ..io.map_reader import read_map_server, read_map_trajectory

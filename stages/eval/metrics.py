@@ -250,6 +250,13 @@ def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
     ValueError
         An empty map or reference (no known cell), trajectories that cannot be matched, a failed image
         alignment, or maps that do not overlap once aligned (with ``align="none"``: not one frame).
+
+    Examples
+    --------
+    >>> run, ref = (TernaryGrid(GridGeometry(0, 0, 1.0, 3, 1), np.int8([c]), np.zeros((1, 3)))
+    ...             for c in ([-1, 100, 0], [0, 100, 100]))
+    >>> [round(compare_maps(run, ref).metrics[k], 4) for k in ("completeness", "recall", "overlap")]
+    [0.6667, 0.5, 1.0]
     """
     map_grid, reference = axis_aligned(map_grid), axis_aligned(reference)  # a rotated origin (yaw) applied
     for name, grid in (("the map", map_grid), ("the reference", reference)):
@@ -288,6 +295,15 @@ def metrics_report(comparison: Comparison) -> dict:
     dict
         :data:`REPORTED_METRICS` rounded to 4 decimals, and ``align_scale``, ``align_rotation_deg``,
         ``align_score``, ``align_rmse`` where the alignment found them.
+
+    Examples
+    --------
+    >>> g = GridGeometry(0.0, 0.0, 1.0, 3, 1)
+    >>> ref = TernaryGrid(g, np.array([[0, 100, 100]], np.int8), np.zeros((1, 3), np.float32))
+    >>> run = TernaryGrid(g, np.array([[-1, 100, 0]], np.int8), np.zeros((1, 3), np.float32))
+    >>> report = metrics_report(compare_maps(run, ref))
+    >>> report["completeness"], report["accuracy"], report["recall"], report["f1"], report["false_free"]
+    (0.6667, 0.5, 0.5, 0.6667, 0.5)
     """
     report = {k: round(float(comparison.metrics[k]), 4) for k in REPORTED_METRICS}
     for key in ("scale", "rotation_deg", "score", "rmse", "ref_pixel_size"):

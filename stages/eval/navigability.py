@@ -39,6 +39,10 @@ def trajectory_cells(geometry: GridGeometry, frame_xy: np.ndarray, *, samples_pe
     -------
     (N, 2) int64
         Cells ``(ix, iy)`` inside the grid (cells outside it are dropped).
+
+    >>> g = GridGeometry(0.0, 0.0, 1.0, 4, 3)
+    >>> trajectory_cells(g, np.array([[0.5, 0.5], [2.5, 1.5]]), samples_per_segment=4).tolist()
+    [[0, 0], [1, 0], [1, 1], [2, 1]]
     """
     xy = np.asarray(frame_xy, np.float64)
     if len(xy) == 0:
@@ -70,6 +74,11 @@ def path_occupancy(cells: np.ndarray, geometry: GridGeometry, frame_xy: np.ndarr
     -------
     dict
         ``path_cells``, ``path_occupied``, ``path_free`` (cell counts).
+
+    >>> cells = np.zeros((3, 5), np.int8)
+    >>> cells[1, 2] = 100
+    >>> path_occupancy(cells, GridGeometry(0.0, 0.0, 1.0, 5, 3), np.array([[0.5, 1.5], [4.5, 1.5]]))
+    {'path_cells': 5, 'path_occupied': 1, 'path_free': 4}
     """
     path = trajectory_cells(geometry, frame_xy)
     values = cells[path[:, 1], path[:, 0]]
@@ -100,6 +109,14 @@ def inflate_obstacles(cells: np.ndarray, resolution: float, robot_radius: float,
     -------
     (H, W) bool
         True where the robot's centre may not go.
+
+    Examples
+    --------
+    A radius of half a cell blocks the obstacle cell only; a little more blocks its 4 neighbours too:
+
+    >>> cells = np.array([[0, 0, 0], [0, 100, 0], [0, 0, 0]], np.int8)
+    >>> int(inflate_obstacles(cells, 1.0, 0.5).sum()), inflate_obstacles(cells, 1.0, 0.6).astype(int).tolist()
+    (1, [[0, 1, 0], [1, 1, 1], [0, 1, 0]])
     """
     if robot_radius < 0 or not math.isfinite(robot_radius):
         raise ValueError(f"robot_radius must be >= 0 (got {robot_radius})")
@@ -237,6 +254,20 @@ def navigability(cells: np.ndarray, geometry: GridGeometry, frame_xy: np.ndarray
     Returns
     -------
     Navigability
+
+    Examples
+    --------
+    Radius 0.4 goes round the one obstacle cell (a path 2 + 2√2 long); a wall across the map blocks it:
+
+    >>> cells = np.zeros((3, 5), np.int8)
+    >>> cells[1, 2] = 100
+    >>> g, xy = GridGeometry(0.0, 0.0, 1.0, 5, 3), np.array([[0.5, 1.5], [4.5, 1.5]])
+    >>> nav = navigability(cells, g, xy, robot_radius=0.4, spacing=2.0)
+    >>> nav.fraction, nav.planned_length.round(3).tolist()
+    (1.0, [4.828])
+    >>> cells[:, 2] = 100
+    >>> navigability(cells, g, xy, robot_radius=0.4, spacing=2.0).report["blocked_segments"]
+    1
     """
     xy = np.asarray(frame_xy, np.float64).reshape(-1, 2)
     _check_navigability(spacing, max_detour, xy)

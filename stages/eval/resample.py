@@ -107,6 +107,15 @@ def known_bounds(cells: np.ndarray, geometry: GridGeometry) -> tuple[np.ndarray,
     ------
     ValueError
         If no cell is known.
+
+    Examples
+    --------
+    Two known cells, (1, 1) and (2, 1), of a 0.5-unit grid at (1, 2):
+
+    >>> cells = np.array([[-1, -1, -1], [-1, 0, 100], [-1, -1, -1]], np.int8)
+    >>> lo, hi = known_bounds(cells, GridGeometry(1.0, 2.0, 0.5, 3, 3))
+    >>> lo.tolist(), hi.tolist()
+    ([1.5, 2.5], [2.5, 3.0])
     """
     iy, ix = np.nonzero(cells != UNKNOWN)
     if ix.size == 0:
@@ -139,6 +148,18 @@ def resample_cells(cells: np.ndarray, geometry: GridGeometry, target: GridGeomet
     -------
     (target.height, target.width) int8
         Cells outside the source are UNKNOWN.
+
+    Examples
+    --------
+    Halving the resolution keeps the one-cell wall (occupied > free); a shift by one cell moves the cells:
+
+    >>> resample_cells(np.array([[0, 100, 0, 0]], np.int8), GridGeometry(0, 0, 0.5, 4, 1),
+    ...                GridGeometry(0, 0, 1.0, 2, 1)).tolist()
+    [[100, 0]]
+    >>> shift = np.array([[1.0, 0, 1], [0, 1, 0], [0, 0, 1]])
+    >>> resample_cells(np.array([[0, 100]], np.int8), GridGeometry(0, 0, 1, 2, 1), GridGeometry(0, 0, 1, 3, 1),
+    ...                transform=shift).tolist()
+    [[-1, 0, 100]]
     """
     transform = np.eye(3) if transform is None else np.asarray(transform, np.float64)
     rank = _RANK[cells.view(np.uint8)]
@@ -182,6 +203,16 @@ def axis_aligned(grid: TernaryGrid) -> TernaryGrid:
     -------
     TernaryGrid
         On an axis-aligned lattice anchored at the origin; ``p_free`` is 1 / 0 / NaN by class.
+
+    Examples
+    --------
+    A 2 × 1 lattice turned by 90° about its origin becomes a 1 × 2 column left of it:
+
+    >>> turned = TernaryGrid(GridGeometry(0.0, 0.0, 1.0, 2, 1, yaw=math.pi / 2), np.array([[0, 100]], np.int8),
+    ...                      np.zeros((1, 2), np.float32))
+    >>> grid = axis_aligned(turned)
+    >>> (grid.geometry.origin_x, grid.geometry.width, grid.geometry.height), grid.cells.tolist()
+    ((-1.0, 1, 2), [[0], [100]])
     """
     import dataclasses
 
