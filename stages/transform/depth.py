@@ -88,6 +88,17 @@ def depth_to_points(depth: np.ndarray, *, fx: float, fy: float, cx: float, cy: f
         Pixels (of the strided grid) without a valid depth.
     truncated : int
         Valid pixels dropped for lying beyond ``depth_trunc``.
+
+    Examples
+    --------
+    With ``fx = fy = 1`` and the principal point at pixel (0, 0), pixel (u, v) at depth z is (u z, v z, z):
+    pixel (0, 0) at 1 m and (0, 1) at 2 m become points, (1, 0) has no depth and (1, 1) at 9 m is truncated:
+
+    >>> depth = np.array([[1000, 0], [2000, 9000]], np.uint16)
+    >>> points, invalid, truncated = depth_to_points(depth, fx=1.0, fy=1.0, cx=0.0, cy=0.0, depth_scale=1000.0,
+    ...                                              depth_trunc=4.0)
+    >>> points.tolist(), invalid, truncated
+    ([[0.0, 0.0, 1.0], [0.0, 2.0, 2.0]], 1, 1)
     """
     import open3d as o3d
 
@@ -153,6 +164,15 @@ def poses_in_map(sequence: RgbdSequence, basis: np.ndarray | None = None) -> tup
     ------
     InputFileError
         Naming the depth image of the first frame whose pose is not finite.
+
+    Examples
+    --------
+    >>> from ..io.rgbd import RgbdSequence
+    >>> from .frames import up_axis_basis
+    >>> seq = RgbdSequence(("0.png",), np.zeros(1), np.array([[1.0, 2.0, 3.0]]), np.eye(3)[None])
+    >>> positions, rotations = poses_in_map(seq, up_axis_basis("-y"))
+    >>> positions.tolist(), rotations[0].tolist()
+    ([[1.0, 3.0, -2.0]], [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
     """
     basis = np.eye(3) if basis is None else np.asarray(basis, np.float64)
     if not (np.isfinite(sequence.positions).all() and np.isfinite(sequence.rotations).all()):

@@ -46,6 +46,16 @@ def find_floor(points: np.ndarray, *, up: tuple[float, float, float] = (0.0, 0.0
         ``normal`` (unit, pointing up), ``offset`` (plane ``normal · p + offset = 0``), ``height`` (the
         plane's height along ``normal``), ``inlier_ratio``, ``tilt_deg`` (angle from ``up``),
         ``inliers`` (indices); None if no plane is plausible.
+
+    Examples
+    --------
+    A 4 × 4 table top at 0.7 is the first (largest) plane, but the 3 × 3 floor at −1 is lower and wins:
+
+    >>> table = np.array([[x, y, 0.7] for x in range(4) for y in range(4)])
+    >>> floor = np.array([[x, y, -1.0] for x in range(3) for y in range(3)])
+    >>> plane = find_floor(np.vstack([table, floor]), min_inlier_ratio=0.2)
+    >>> round(float(plane["height"]), 6), (plane["normal"].round(6) + 0.0).tolist(), plane["inliers"].tolist()
+    (-1.0, [0.0, 0.0, 1.0], [16, 17, 18, 19, 20, 21, 22, 23, 24])
     """
     import open3d as o3d
 
@@ -121,6 +131,18 @@ def align_floor(cloud: PointMap, *, method: str = "ransac", up: str | None = Non
     report : dict
         ``method``; with a floor: ``plane`` (its ``a b c d`` in the input frame), ``inlier_ratio``,
         ``tilt_corrected_deg``, ``floor_height`` (map units); without one: ``fallback``.
+
+    Examples
+    --------
+    The floor at z = −1 moves to 0, and the table and the sensor with it:
+
+    >>> table = np.array([[x, y, 0.7] for x in range(4) for y in range(4)])
+    >>> points = np.vstack([table, [[x, y, -1.0] for x in range(3) for y in range(3)]])
+    >>> cloud = PointMap(np.zeros(1), np.array([[0.0, 0, 1.5]]), np.eye(3)[None], points,
+    ...                  np.zeros(len(points), np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> levelled, report = align_floor(cloud, min_inlier_ratio=0.2)
+    >>> float(report["floor_height"]), levelled.points[0].round(6).tolist(), levelled.frame_position.round(6).tolist()
+    (-1.0, [0.0, 0.0, 1.7], [[0.0, 0.0, 2.5]])
     """
     if on_failure not in ("error", "axis"):
         raise ValueError(f"on_failure must be 'error' or 'axis' (got {on_failure!r})")

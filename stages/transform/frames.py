@@ -61,6 +61,16 @@ def to_ground_frame(cloud: PointMap, *, up: str | None = None, scale: float = 1.
     -------
     PointMap
         Points, sensor positions and rotations in the z-up frame (``up="+z"``), in units × ``scale``.
+
+    Examples
+    --------
+    ORB-SLAM's y points down: world (1, 2, 3) is map (1, 3, −2), doubled by ``scale``:
+
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.array([[1.0, 2.0, 3.0]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32), up="-y")
+    >>> ground = to_ground_frame(cloud, scale=2.0)
+    >>> ground.points.tolist(), ground.up
+    ([[2.0, 6.0, -4.0]], '+z')
     """
     if scale <= 0 or not np.isfinite(scale):
         raise ValueError(f"scale must be a positive number (got {scale!r})")
@@ -178,6 +188,17 @@ def apply_rigid(cloud: PointMap, rotation: np.ndarray, translation: np.ndarray) 
     -------
     PointMap
         Points and sensor positions moved; sensor rotations become ``R · R_frame``.
+
+    Examples
+    --------
+    A quarter turn about z, then 10 along x:
+
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.array([[1.0, 2.0, 3.0]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> quarter = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    >>> moved = apply_rigid(cloud, quarter, np.array([10.0, 0, 0]))
+    >>> moved.points.tolist(), moved.frame_position.tolist(), moved.frame_rotation[0].tolist() == quarter.tolist()
+    ([[8.0, 1.0, 3.0]], [[10.0, 0.0, 0.0]], True)
     """
     return cloud.replace(points=cloud.points @ rotation.T + translation,
                          frame_position=cloud.frame_position @ rotation.T + translation,

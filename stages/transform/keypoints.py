@@ -45,6 +45,16 @@ def detect_orb(gray: np.ndarray, *, nfeatures: int = 1000, fast_threshold: int =
         Pixel positions ``(u, v)``.
     descriptors : (N, 32) uint8
         The 256-bit descriptors.
+
+    Examples
+    --------
+    A white square on black has its corners as keypoints (ORB keeps 31 pixels off the image border):
+
+    >>> image = np.zeros((128, 128), np.uint8)
+    >>> image[48:80, 48:80] = 255
+    >>> uv, descriptors = detect_orb(image)
+    >>> sorted({(round(u), round(v)) for u, v in uv}), descriptors.shape[1]
+    ([(49, 49), (49, 78), (78, 49), (78, 78)], 32)
     """
     import cv2
 
@@ -214,6 +224,17 @@ def match_tracks(frame_of: np.ndarray, points: np.ndarray, descriptors: np.ndarr
         Track index of each keypoint (0 … T-1, in order of first appearance).
     matches : int
         Matches accepted.
+
+    Examples
+    --------
+    Keypoints 0, 2 and 4 (frames 0, 1, 2) share a descriptor and lie within 2 cm: one track; 1 and 3
+    share another but lie 0.5 m apart: two tracks:
+
+    >>> desc = np.random.default_rng(0).integers(0, 256, (2, 32), dtype=np.uint8)
+    >>> points = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0.01], [1, 0, 0.5], [0, 0, 0.02]])
+    >>> track, matches = match_tracks(np.array([0, 0, 1, 1, 2]), points, desc[[0, 1, 0, 1, 0]])
+    >>> track.tolist(), matches
+    ([0, 1, 0, 2, 0], 3)
     """
     import cv2
     from scipy.sparse import coo_matrix

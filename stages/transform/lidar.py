@@ -204,6 +204,14 @@ def sample_floor_height(scans: Iterable[tuple[np.ndarray, np.ndarray]], *, min_r
     -------
     float
         The floor height, metres.
+
+    Examples
+    --------
+    Three of the four points lie on the floor level 1.5 m below the sensor:
+
+    >>> scan = np.array([[1.0, 0, -1.5], [2.0, 0, -1.5], [3.0, 0, -1.5], [1.0, 0, 0.5]])
+    >>> sample_floor_height([(scan, np.eye(4))])
+    -1.5
     """
     builder = ScanMapBuilder(min_range=min_range, max_range=max_range, voxel_size=voxel_size)
     z = [builder.preprocess(points, pose)[:, 2] for points, pose in scans]
@@ -246,6 +254,19 @@ def build_scan_map(scans: Iterable[tuple[float, np.ndarray, np.ndarray]], *, tot
         Frames = scans (sensor poses), points in the map frame, each observed by its scan.
     report : dict
         ``scans``, ``points_read``, ``out_of_range``, ``non_finite``, ``points`` and the class counts.
+
+    Examples
+    --------
+    One scan from a sensor 1 m up: the point 50 m away is beyond ``max_range``; of the two kept points
+    (map z 0 and 1) the one below the band's 0.1 is ground (class 1), the other an obstacle (class 0):
+
+    >>> pose = np.eye(4)
+    >>> pose[2, 3] = 1.0
+    >>> scan = np.array([[1.0, 0, -1.0], [2.0, 0, 0.0], [50.0, 0, 0]])
+    >>> cloud, report = build_scan_map([(0.0, scan, pose)], total=1, max_range=10.0, min_obstacle_height=0.1,
+    ...                                max_obstacle_height=2.0, height_reference="map")
+    >>> cloud.points.tolist(), cloud.point_class.tolist(), report["out_of_range"]
+    ([[1.0, 0.0, 0.0], [2.0, 0.0, 1.0]], [1, 0], 1)
     """
     builder = ScanMapBuilder(**options)
     for time, points, pose in tracked(scans, total=total, description=description, progress=progress):
@@ -258,7 +279,7 @@ def load_scan_sequence(folder: str | Path, poses: str | Path, *, pattern: str = 
                        match: str = "auto", timestamp_tolerance: float = 0.05,
                        sensor_to_body: np.ndarray | None = None, stride: int = 1,
                        progress: ProgressCallback | None = None, **options) -> tuple[PointMap, dict]:
-    """Load a folder of 3D scans with their poses into one cloud (:mod:`stages.io.scans` formats).
+    r"""Load a folder of 3D scans with their poses into one cloud (:mod:`stages.io.scans` formats).
 
     Parameters
     ----------
@@ -283,6 +304,20 @@ def load_scan_sequence(folder: str | Path, poses: str | Path, *, pattern: str = 
     cloud : PointMap
     report : dict
         The builder's counts, ``pose_format``, ``match`` and ``unmatched_scans``.
+
+    Examples
+    --------
+    Two XYZ scans of the same two points, the second taken 5 m further along x (KITTI poses, matched
+    by index):
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     for k in range(2):
+    ...         _ = (Path(d) / f"scan{k}.xyz").write_text("1 0 0\n2 0 0\n")
+    ...     _ = (Path(d) / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 5 0 1 0 0 0 0 1 0\n")
+    ...     cloud, report = load_scan_sequence(d, Path(d) / "poses.txt")
+    >>> cloud.points[:, 0].tolist(), report["pose_format"], report["match"]
+    ([1.0, 2.0, 6.0, 7.0], 'kitti', 'index')
     """
     if stride < 1:
         raise ValueError(f"stride must be >= 1 (got {stride})")
@@ -314,6 +349,10 @@ def load_scan_sequence(folder: str | Path, poses: str | Path, *, pattern: str = 
 def needs_floor_sample(options: dict) -> bool:
     """Whether the builder ``options`` need :func:`sample_floor_height` first: a band above an unknown floor
     without RANSAC planes.
+
+    >>> needs_floor_sample({"min_obstacle_height": 0.1}), needs_floor_sample({"min_obstacle_height": 0.1,
+    ...                                                                       "floor_height": 0.0})
+    (True, False)
     """
     return (options.get("min_obstacle_height") is not None and options.get("ground", "none") != "ransac"
             and options.get("height_reference", "floor") == "floor" and options.get("floor_height") is None)

@@ -59,6 +59,15 @@ def scan_endpoints(scans: LaserScans, ranges: np.ndarray | None = None) -> np.nd
     -------
     (S, B, 3) float64
         End points, metres (non-finite where the range is).
+
+    Examples
+    --------
+    A scan at (1, 0) heading +y (yaw 90°): its first beam, 2 m straight ahead, ends at (1, 2):
+
+    >>> scans = LaserScans(np.zeros(1), np.array([[1.0, 0, 0]]), yaw_rotations(np.array([np.pi / 2])),
+    ...                    np.array([[2.0, np.inf]], np.float32), 0.0, np.pi / 2, 0.0, 10.0)
+    >>> (scan_endpoints(scans)[0, 0].round(6) + 0.0).tolist()
+    [1.0, 2.0, 0.0]
     """
     r = scans.ranges if ranges is None else ranges
     a = scans.angles()
@@ -81,6 +90,13 @@ def beam_report(scans: LaserScans) -> dict:
     dict
         ``scans``, ``beams`` (per scan), ``returns`` (finite ranges), ``no_return`` (+inf) and
         ``invalid`` (NaN) beams.
+
+    Examples
+    --------
+    >>> scans = LaserScans(np.zeros(1), np.zeros((1, 3)), yaw_rotations(np.zeros(1)),
+    ...                    np.array([[2.0, np.inf, np.nan, 0.5]], np.float32), 0.0, 0.1, 0.0, 10.0)
+    >>> beam_report(scans)
+    {'scans': 1, 'beams': 4, 'returns': 2, 'no_return': 1, 'invalid': 1}
     """
     r = scans.ranges
     return {"scans": scans.n_scans, "beams": scans.n_beams, "returns": int(np.isfinite(r).sum()),
@@ -184,6 +200,16 @@ def depth_rows_to_ranges(depth: np.ndarray, *, fx: float, cx: float, cy: float, 
         Metres; beam 0 is the right-most column (``angle_min``), counter-clockwise.
     angle_min, angle_increment : float
         Radians.
+
+    Examples
+    --------
+    Row ``cy = 1`` of a 3-pixel-wide image (``fx = 1``, ``cx = 1``): column 0 at 1 m is √2 away along its ray
+    and is beam 2 (the left); column 1 at 20 m is beyond ``range_max``, a no return; column 2 has no depth:
+
+    >>> depth = np.array([[1000, 2000, 0], [1000, 20000, 65535], [0, 0, 0]], np.uint16)
+    >>> ranges, angle_min, increment = depth_rows_to_ranges(depth, fx=1.0, cx=1.0, cy=1.0, depth_scale=1000.0)
+    >>> [round(float(r), 4) for r in ranges], round(angle_min, 6), round(increment, 6)
+    ([nan, inf, 1.4142], -0.785398, 0.785398)
     """
     single = depth.ndim == 2
     depth = depth[None] if single else depth
@@ -272,6 +298,18 @@ def points_to_band_ranges(points: np.ndarray, heights: np.ndarray, sensor_xy: np
     -------
     (B,) float32
         ``B = round((angle_max - angle_min) / angle_increment) + 1`` ranges, metres.
+
+    Examples
+    --------
+    Beams at 0°, 45°, 90°: beam 0 keeps the nearer of its two points (2 m), beam 1 the point at (1, 1);
+    the only point at 90° is 2 m high, above the band, so beam 2 is NaN:
+
+    >>> points = np.array([[2.0, 0, 0.5], [1.0, 1.0, 0.5], [3.0, 0, 0.5], [0, 1.5, 2.0]])
+    >>> ranges = points_to_band_ranges(points, points[:, 2], np.zeros(2), 0.0, min_obstacle_height=0.1,
+    ...                                max_obstacle_height=1.0, angle_min=0.0, angle_max=np.pi / 2,
+    ...                                angle_increment=np.pi / 4, range_min=0.1, range_max=5.0)
+    >>> [round(float(r), 4) for r in ranges]
+    [2.0, 1.4142, nan]
     """
     n_bins = int(round((angle_max - angle_min) / angle_increment)) + 1
     band = height_band_classes(heights, min_obstacle_height=min_obstacle_height,

@@ -80,6 +80,15 @@ def apply_similarity(cloud: PointMap, scale: float, rotation: np.ndarray, transl
     -------
     PointMap
         Points and sensor positions mapped; sensor rotations become ``R · R_frame``.
+
+    Examples
+    --------
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.array([[1.0, 2.0, 3.0]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> quarter = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    >>> moved = apply_similarity(cloud, 2.0, quarter, np.array([10.0, 0, 0]))
+    >>> moved.points.tolist(), moved.frame_position.tolist()
+    ([[6.0, 2.0, 6.0]], [[10.0, 0.0, 0.0]])
     """
     return cloud.replace(points=scale * cloud.points @ rotation.T + translation,
                          frame_position=scale * cloud.frame_position @ rotation.T + translation,
@@ -88,7 +97,7 @@ def apply_similarity(cloud: PointMap, scale: float, rotation: np.ndarray, transl
 
 def read_ground_truth(path: str, fmt: str = "auto", times_path: str | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Timestamps and camera positions of a ground-truth trajectory.
+    r"""Timestamps and camera positions of a ground-truth trajectory.
 
     Parameters
     ----------
@@ -106,6 +115,17 @@ def read_ground_truth(path: str, fmt: str = "auto", times_path: str | None = Non
         Seconds (or the row index).
     positions : (N, 3) float64
         Camera centres, in the trajectory's units.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = Path(d) / "groundtruth.txt"
+    ...     _ = path.write_text("# timestamp tx ty tz qx qy qz qw\n1.0 0 0 0 0 0 0 1\n2.0 1 0.5 0 0 0 0 1\n")
+    ...     times, positions = read_ground_truth(str(path))
+    >>> times.tolist(), positions.tolist()
+    ([1.0, 2.0], [[0.0, 0.0, 0.0], [1.0, 0.5, 0.0]])
     """
     times, positions, _ = read_trajectory(path, fmt, times_path)
     return times, positions
@@ -145,6 +165,19 @@ def align_to_trajectory(cloud: PointMap, gt_times: np.ndarray, gt_positions: np.
         ``matched`` frames, ``unmatched`` frames, ``scale`` (ground-truth units per cloud unit),
         ``rotation_deg`` (angle of R), ``ate_rmse`` (root-mean-square distance between the aligned and
         the ground-truth positions, ground-truth units: the absolute trajectory error) and ``ate_max``.
+
+    Examples
+    --------
+    The ground truth is the cloud's 4 frames doubled and moved by 5 along x (the 4th within 0.02 s);
+    the cloud's one point (1, 1, 0) goes to (7, 2, 0):
+
+    >>> pos = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> cloud = PointMap(np.array([1.0, 2, 3, 4]), pos, np.repeat(np.eye(3)[None], 4, 0), np.array([[1.0, 1, 0]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> truth = np.r_[2 * pos + [5, 0, 0], [[0, 0, 0]]]
+    >>> aligned, report = align_to_trajectory(cloud, np.array([1.0, 2, 3, 4.01, 9]), truth)
+    >>> (aligned.points.round(6) + 0.0).tolist(), report["scale"], report["matched"], report["ate_rmse"]
+    ([[7.0, 2.0, 0.0]], 2.0, 4, 0.0)
     """
     index = match_timestamps(np.asarray(cloud.frame_time, np.float64), np.asarray(gt_times, np.float64),
                              tolerance)

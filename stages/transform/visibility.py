@@ -35,6 +35,18 @@ def frustum_visibility(points: np.ndarray, positions: np.ndarray, rotations: np.
     -------
     obs_frame, obs_point : (E,) int32
         Observation links, sorted by frame.
+
+    Examples
+    --------
+    Camera 0 looks along +z, camera 1 (turned half a turn about x) along −z. Camera 0 sees points 0
+    and 4; point 2 is outside its 90° field of view, point 3 nearer than 0.5; camera 1 sees point 1:
+
+    >>> points = np.array([[0, 0, 1.0], [0, 0, -1], [5, 0, 1], [0, 0, 0.1], [0.2, 0.1, 2]])
+    >>> rotations = np.stack([np.eye(3), np.diag([1.0, -1, -1])])
+    >>> frames, seen = frustum_visibility(points, np.zeros((2, 3)), rotations, fov_x_deg=90, fov_y_deg=60,
+    ...                                   min_range=0.5, max_range=10)
+    >>> frames.tolist(), seen.tolist()
+    ([0, 0, 1], [0, 4, 1])
     """
     import open3d as o3d
 
