@@ -5,14 +5,8 @@
 >>> result.last("ternary").cells.shape                       # doctest: +SKIP
 """
 
-import os as _os
-
-# numba's on-disk cache of compiled kernels: in the user's cache folder (survives a reinstall, unlike the
-# default __pycache__ next to the installed sources), unless NUMBA_CACHE_DIR is set; it takes effect when
-# numba is imported after this, which every entry point (CLI, pipeline.run) does
-if "NUMBA_CACHE_DIR" not in _os.environ:
-    _os.environ["NUMBA_CACHE_DIR"] = _os.path.join(
-        _os.environ.get("XDG_CACHE_HOME") or _os.path.join(_os.path.expanduser("~"), ".cache"), "cloudgrid", "numba")
+# numba's on-disk cache of the compiled kernels is the user's cache folder (survives a reinstall), unless
+# NUMBA_CACHE_DIR is set: stages.grid sets that default before any kernel module is imported
 
 from .config import load_config
 from .errors import CloudgridError, ConfigError, InputFileError, StageError

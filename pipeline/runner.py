@@ -173,11 +173,11 @@ def _run_stages(config: PipelineConfig, staging: Staging, *, force: bool, use_ca
 
 def metrics_table(result: RunResult) -> str | None:
     """A Markdown table of every ``eval.compare`` stage's metrics in a run (None if there is none)."""
-    from stages.eval import REPORTED_METRICS
-
     rows = [r for r in result.records if r.stage == "eval.compare"]
     if not rows:
         return None
+    from stages.eval.metrics import REPORTED_METRICS
+
     lines = ["| comparison | " + " | ".join(REPORTED_METRICS) + " |",
              "|---|" + "---|" * len(REPORTED_METRICS)]
     for r in rows:

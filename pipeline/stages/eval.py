@@ -10,8 +10,9 @@ from typing import Literal
 
 from pipeline.params import OutputPath, StageParams, param
 from pipeline.registry import stage
-from stages.eval import compare_maps, metrics_report, navigability, write_comparison, write_navigability
 from stages.model import FileSet, TernaryGrid
+
+# stages.eval (OpenCV, scikit-image) is imported inside the run wrappers: listing or validating stages loads neither
 
 
 class CompareParams(StageParams):
@@ -37,6 +38,9 @@ class CompareParams(StageParams):
                               "occupied P/R/F1/IoU, ADNN, false free, P/R/F1 within k cells) after aligning "
                               "them; JSON + overlay PNG")
 def run_compare(inputs: dict, params: CompareParams) -> dict:
+    from stages.eval.files import write_comparison
+    from stages.eval.metrics import compare_maps, metrics_report
+
     try:
         comparison = compare_maps(inputs["ternary"], inputs["reference"], align=params.align,
                                   resolution=params.resolution, image_motion=params.image_motion,
@@ -64,6 +68,8 @@ class NavigabilityParams(StageParams):
        sink=True, description="Plan paths (skimage MCP) between trajectory waypoints around obstacles inflated "
                               "by the robot radius; the traversable fraction of the trajectory + PNG")
 def run_navigability(inputs: dict, params: NavigabilityParams) -> dict:
+    from stages.eval.navigability import navigability, write_navigability
+
     ternary: TernaryGrid = inputs["ternary"]
     settings = {"robot_radius": params.robot_radius, "spacing": params.spacing,
                 "unknown_is_obstacle": params.unknown_is_obstacle, "max_detour": params.max_detour}

@@ -12,18 +12,10 @@ from pydantic import model_validator
 from pipeline.params import ExtentParams, HeightBandParams, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.grid import (
-    LOGODDS_MAX_CELLS,
-    count_observations,
-    counter_geometry,
-    fixed_geometry,
-    logodds_geometry,
-    map_logodds,
-    probability_from_logodds,
-)
-from stages.grid.band import band_limits, count_observations_band, map_logodds_band
-from stages.grid.partition import count_partitioned, partition_executor
+from stages.grid.geometry import LOGODDS_MAX_CELLS, fixed_geometry
 from stages.model import GridGeometry, LaserScans, PointMap, ProbabilityGrid
+
+# the kernels (numba) are imported inside the run wrappers: listing or validating stages loads none of them
 
 # -- band free space (both stages) ---------------------------------------------------------------------
 
@@ -46,6 +38,8 @@ class FreeSpaceParams(HeightBandParams):
 
 def _band(cloud: PointMap, params: FreeSpaceParams) -> tuple[float, float, dict]:
     """Map z of the band for ``free_space: band`` and its report."""
+    from stages.grid.band import band_limits
+
     floor = params.floor_height
     if params.height_reference == "map":
         floor = 0.0
@@ -94,6 +88,10 @@ def _check_counters_cloud(cloud: PointMap) -> None:
 @stage("grid.counters", version=2, params=CountersParams, inputs=("cloud",), outputs=("counters",),
        description="Bresenham ray casting of keyframe→point rays into visit/occupied counters")
 def run_counters(inputs: dict, params: CountersParams) -> dict:
+    from stages.grid.band import count_observations_band
+    from stages.grid.counters import count_observations, counter_geometry
+    from stages.grid.partition import count_partitioned, partition_executor
+
     cloud: PointMap = inputs["cloud"]
     _check_counters_cloud(cloud)
     if params.extent == "fixed":
@@ -192,6 +190,8 @@ def _logodds_source(inputs: dict, params: LogOddsParams) -> tuple[str, LaserScan
 
 
 def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridGeometry:
+    from stages.grid.logodds import logodds_geometry
+
     if params.extent == "fixed":
         geometry = fixed_geometry(params.x_min, params.x_max, params.y_min, params.y_max, params.resolution)
     else:
@@ -208,6 +208,9 @@ def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridG
        description="Log-odds occupancy, inverse range sensor model, of laser scans or 3D points (one update per "
                    "cell per frame, clamped)")
 def run_logodds(inputs: dict, params: LogOddsParams) -> dict:
+    from stages.grid.band import map_logodds_band
+    from stages.grid.logodds import map_logodds, probability_from_logodds
+
     which, source, frame_xy = _logodds_source(inputs, params)
     geometry = _logodds_grid(source, params)
     model = {"l_occ": params.l_occ, "l_free": params.l_free, "l0": params.l0, "alpha": params.alpha,

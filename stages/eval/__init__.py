@@ -7,34 +7,40 @@ and :func:`compare_map_files` on two map_server maps); :mod:`~stages.eval.naviga
 trajectory waypoints on a map. Maps on disk are read by :mod:`stages.io.map_reader`. Every transform is
 a 3 × 3 homogeneous matrix on map-plane points ``(x, y, 1)``; "map → reference" takes a point of the
 evaluated map into the reference's frame.
+
+Every name below can be imported from here (``from stages.eval import compare_maps``); each loads its
+module on first use, so that importing the package (the CLI, the registry scan) costs no OpenCV.
 """
 
-from .align import align_by_image, similarity_from_trajectories
-from .files import OVERLAY_COLOURS, compare_map_files, comparison_record, overlay_image, write_comparison
-from .metrics import REPORTED_METRICS, Comparison, compare_maps, map_metrics, metrics_report, safety_metrics
-from .navigability import (
-    BLOCKED_BGR,
-    INFLATED_BGR,
-    PATH_BGR,
-    Navigability,
-    inflate_obstacles,
-    navigability,
-    navigability_image,
-    navigability_record,
-    path_occupancy,
-    trajectory_cells,
-    waypoint_indices,
-    write_navigability,
-)
-from .resample import MAX_EVAL_CELLS, known_bounds, lattice_covering, resample_cells, transform_scale
-from .scale_search import align_by_image_scale
+from __future__ import annotations
 
-__all__ = [
-    "BLOCKED_BGR", "INFLATED_BGR", "MAX_EVAL_CELLS", "OVERLAY_COLOURS", "PATH_BGR", "REPORTED_METRICS",
-    "Comparison", "Navigability", "align_by_image", "align_by_image_scale", "compare_map_files", "compare_maps",
-    "comparison_record",
-    "inflate_obstacles", "known_bounds", "lattice_covering", "map_metrics", "metrics_report", "navigability",
-    "navigability_image", "navigability_record", "overlay_image", "path_occupancy", "resample_cells",
-    "safety_metrics", "similarity_from_trajectories", "trajectory_cells", "transform_scale", "waypoint_indices",
-    "write_comparison", "write_navigability",
-]
+import importlib
+from typing import Any
+
+_MODULES = {
+    "align": ("align_by_image", "similarity_from_trajectories"),
+    "files": ("OVERLAY_COLOURS", "compare_map_files", "comparison_record", "overlay_image", "write_comparison"),
+    "metrics": ("REPORTED_METRICS", "Comparison", "compare_maps", "map_metrics", "metrics_report", "safety_metrics"),
+    "navigability": ("BLOCKED_BGR", "INFLATED_BGR", "PATH_BGR", "Navigability", "inflate_obstacles", "navigability",
+                     "navigability_image", "navigability_record", "path_occupancy", "trajectory_cells",
+                     "waypoint_indices", "write_navigability"),
+    "resample": ("MAX_EVAL_CELLS", "known_bounds", "lattice_covering", "resample_cells", "transform_scale"),
+    "scale_search": ("align_by_image_scale",),
+}
+
+#: public name → the module of this package that defines it
+_HOME = {name: module for module, names in _MODULES.items() for name in names}
+
+__all__ = sorted(_HOME)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+    globals()[name] = value  # once imported, a plain attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -6,26 +6,64 @@
 3D points with the inverse range sensor model (:func:`map_logodds`, :func:`cast_logodds`,
 :func:`beam_model_logodds`), on the beams of :mod:`~stages.grid.beams`. The compiled numba kernels
 live in the private ``_counter_kernels`` and ``_logodds_kernels`` modules.
+
+Every name below can be imported from here (``from stages.grid import cast_counters``); each loads its
+module on first use, so that ``from stages.grid import fixed_geometry`` (or ``stages.grid.geometry``)
+costs no numba import: only the kernels' users compile or load them.
+
+The kernels are compiled once and kept in numba's on-disk cache, in ``$NUMBA_CACHE_DIR`` if set, else in
+the user's cache folder ``$XDG_CACHE_HOME/cloudgrid/numba`` (``~/.cache/cloudgrid/numba``), not in
+``__pycache__`` beside the installed sources: importing this package sets that default, before any
+kernel module is imported (a kernel module cannot be imported without it).
 """
 
-from ._counter_kernels import END_VISIT, RAY_HIT, RAY_PASS
-from ._logodds_kernels import BEAM_FREE, BEAM_HIT
-from .beams import Beams, beams_from_cloud, beams_from_scans, scan_beam_lengths
-from .counters import cast_counters, count_observations, counter_geometry, default_threads
-from .geometry import MAX_CELLS, auto_geometry, fixed_geometry
-from .logodds import (
-    LOGODDS_MAX_CELLS,
-    beam_model_logodds,
-    cast_logodds,
-    logodds_geometry,
-    map_logodds,
-    new_state,
-    probability_from_logodds,
-)
+from __future__ import annotations
 
-__all__ = [
-    "BEAM_FREE", "BEAM_HIT", "END_VISIT", "LOGODDS_MAX_CELLS", "MAX_CELLS", "RAY_HIT", "RAY_PASS", "Beams",
-    "auto_geometry", "beam_model_logodds", "beams_from_cloud", "beams_from_scans", "cast_counters",
-    "cast_logodds", "count_observations", "counter_geometry", "default_threads", "fixed_geometry",
-    "logodds_geometry", "map_logodds", "new_state", "probability_from_logodds", "scan_beam_lengths",
-]
+import importlib
+import os
+import sys
+from typing import Any
+
+
+def numba_cache_dir() -> str:
+    """Where numba keeps the compiled kernels: ``$NUMBA_CACHE_DIR``, else ``<user cache>/cloudgrid/numba``."""
+    return os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "cloudgrid", "numba")
+
+
+def _use_user_cache() -> None:
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return  # the user's choice
+    os.environ["NUMBA_CACHE_DIR"] = numba_cache_dir()  # read when numba is imported, and by its compiler
+    if "numba" in sys.modules:  # imported before us: its config was read already
+        sys.modules["numba"].config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+
+
+_use_user_cache()
+
+_MODULES = {
+    "_counter_kernels": ("END_VISIT", "RAY_HIT", "RAY_PASS"),
+    "_logodds_kernels": ("BEAM_FREE", "BEAM_HIT"),
+    "beams": ("Beams", "beams_from_cloud", "beams_from_scans", "scan_beam_lengths"),
+    "counters": ("cast_counters", "count_observations", "counter_geometry", "default_threads"),
+    "geometry": ("LOGODDS_MAX_CELLS", "MAX_CELLS", "auto_geometry", "fixed_geometry"),
+    "logodds": ("beam_model_logodds", "cast_logodds", "logodds_geometry", "map_logodds",
+                "new_state", "probability_from_logodds"),
+}
+
+#: public name → the module of this package that defines it
+_HOME = {name: module for module, names in _MODULES.items() for name in names}
+
+__all__ = sorted([*_HOME, "numba_cache_dir"])
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+    globals()[name] = value  # once imported, a plain attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -11,6 +11,10 @@ from ..model import GridGeometry
 #: refuse grids that would not fit in memory (int32 counters, x2, per thread)
 MAX_CELLS = 400_000_000
 
+#: the most cells a log-odds grid may have (16 bytes per cell of kernel state; here, not in
+#: :mod:`~stages.grid.logodds`, so that a params model can name it without loading the kernels)
+LOGODDS_MAX_CELLS = 100_000_000
+
 
 def fixed_geometry(x_min: float, x_max: float, y_min: float, y_max: float, resolution: float) -> GridGeometry:
     """Grid covering ``[x_min, x_max] × [y_min, y_max]`` (map units) with cells of ``resolution``.

@@ -34,11 +34,8 @@ from ..transform.scan import scan_endpoints
 from ._logodds_kernels import beam_kernel, logodds_band, logodds_bands, trace_flags
 from .beams import beams_from_cloud, beams_from_scans, scan_beam_lengths
 from .counters import default_threads
-from .geometry import auto_geometry
+from .geometry import LOGODDS_MAX_CELLS, auto_geometry  # noqa: F401 (LOGODDS_MAX_CELLS: re-exported)
 from .logodds_state import _flat_state, _row_bands, exact_in_float32, new_state
-
-#: the most cells a log-odds grid may have (16 bytes per cell of kernel state)
-LOGODDS_MAX_CELLS = 100_000_000
 
 
 def _checked_beams(origin_cells, indptr, end_cells, end_kind) -> tuple[np.ndarray, ...]:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..errors import InputFileError
@@ -63,6 +62,8 @@ def _grey(image: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     alpha = image[:, :, 3] if image.shape[2] == 4 else None
     if image.shape[2] == 1:
         return image[:, :, 0], None
+    import cv2  # (lazy: importing this module, to read its constants, stays light)
+
     return cv2.cvtColor(np.ascontiguousarray(image[:, :, :3]), cv2.COLOR_BGR2GRAY), alpha
 
 
@@ -99,6 +100,8 @@ def read_map_image(path: str | Path, *, occupied_max: int = OCCUPIED_MAX, free_m
     path = Path(path)
     if not path.is_file():
         raise InputFileError(path, "no such map image")
+    import cv2
+
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
         raise InputFileError(path, "cannot read the map image (not a PNG, JPG, PGM or other picture OpenCV reads)")

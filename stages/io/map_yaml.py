@@ -65,20 +65,71 @@ def _negate(node: yaml.Node | None) -> bool:
 # the YAML (loadMapYaml)
 
 
-def _compose_mapping(path: Path) -> yaml.MappingNode:
-    """Compose the first YAML document of ``path``; InputFileError unless it is a mapping."""
+#: the first bytes of the binary files most often given where a map YAML is expected
+_MAGIC = ((b"\x89PNG\r\n\x1a\n", "a PNG image"), (b"\xff\xd8\xff", "a JPEG image"), (b"GIF8", "a GIF image"),
+          (b"II*\x00", "a TIFF image"), (b"MM\x00*", "a TIFF image"),
+          (b"PK\x03\x04", "a ZIP archive (an .npz?)"), (b"\x1f\x8b", "gzip data"), (b"\x93NUMPY", "a NumPy array"))
+_PNM = re.compile(rb"P[1-6][ \t\r\n#]")
+
+
+def binary_kind(data: bytes) -> str | None:
+    r"""What a file that is not a YAML is, from its first bytes (None: it may be text).
+
+    Parameters
+    ----------
+    data : bytes
+        The file's first bytes (8 are enough).
+
+    Returns
+    -------
+    str or None
+        ``"a PNG image"``, ``"a PGM image"``, ... or None.
+
+    Examples
+    --------
+    >>> binary_kind(b"\x89PNG\r\n\x1a\n...")
+    'a PNG image'
+    >>> binary_kind(b"P5\n20 10\n255\n"), binary_kind(b"image: map.pgm\n")
+    ('a PGM image', None)
+    """
+    kind = next((what for magic, what in _MAGIC if data.startswith(magic)), None)
+    if kind is None and _PNM.match(data):
+        kind = {b"1": "a PBM", b"4": "a PBM", b"2": "a PGM", b"5": "a PGM"}.get(data[1:2], "a PPM") + " image"
+    return kind
+
+
+def _yaml_text(path: Path) -> str:
+    """The text of a map YAML; a binary file (an image given for the YAML) or non-UTF-8 text is refused."""
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except FileNotFoundError:
         raise InputFileError(path, "map YAML not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(path, f"cannot read the map YAML: {exc}") from None
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read the map YAML: {exc.strerror or exc}") from None
+    kind = binary_kind(data[:16])
+    if kind is not None:
+        hint = " (for a map picture as the reference, use compare --ref-image)" if "image" in kind else ""
+        raise InputFileError(path, f"is {kind}, not a map YAML{hint}")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise InputFileError(path, f"not UTF-8 text (byte 0x{data[exc.start]:02x}): is it a map YAML?", line) from None
+
+
+def _compose_mapping(path: Path) -> yaml.MappingNode:
+    """Compose the first YAML document of ``path``; InputFileError unless it is a mapping."""
+    text = _yaml_text(path)
     try:
         doc = next(iter(yaml.compose_all(text, Loader=yaml.SafeLoader)), None)
+    except yaml.reader.ReaderError as exc:  # a control character: the message would hold a second line
+        line = text.count("\n", 0, exc.position) + 1
+        raise InputFileError(path, f"invalid YAML: control character #x{exc.character:04x} (a binary file?)",
+                             line) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        raise InputFileError(path, f"invalid YAML: {getattr(exc, 'problem', None) or exc}",
-                             mark.line + 1 if mark is not None else None) from None
+        problem = str(getattr(exc, "problem", None) or exc).splitlines()[0]
+        raise InputFileError(path, f"invalid YAML: {problem}", mark.line + 1 if mark is not None else None) from None
     if not isinstance(doc, yaml.MappingNode):
         raise InputFileError(path, "a map YAML must be a mapping (image, resolution, origin, ...)")
     return doc

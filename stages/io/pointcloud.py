@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError
-from ..memory import MemoryLimitError, check_memory
+from .pcd import check_pcd, declared_points
 from .text import parse_ragged, read_bytes, read_ragged_table
 
 _OBJ_VERTEX = re.compile(rb"(?m)^[ \t]*v[ \t]+([^\n]*)")
@@ -17,8 +17,6 @@ _OBJ_VERTEX = re.compile(rb"(?m)^[ \t]*v[ \t]+([^\n]*)")
 _OPEN3D_SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 _PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
               "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
-#: bytes Open3D and this reader hold per point while reading (Open3D's copy + the float64 result)
-_BYTES_PER_POINT = 48
 
 
 def _header(path: Path, end: bytes) -> tuple[list[str], int]:
@@ -35,22 +33,6 @@ def _header(path: Path, end: bytes) -> tuple[list[str], int]:
         pos = nl + 1
         if line.encode().startswith(end):
             return lines, pos
-
-
-def _declared_points(path: Path, count: str, line: int) -> int:
-    """The point count a header declares, checked against the memory limit before anything is read."""
-    try:
-        n = int(count)
-    except ValueError:
-        raise InputFileError(path, f"point count {count!r} is not an integer", line) from None
-    if n < 0:
-        raise InputFileError(path, f"negative point count {n}", line)
-    try:
-        check_memory(n * _BYTES_PER_POINT, f"reading the {n} points the header declares",
-                     "is the header damaged? else crop or split the cloud")
-    except MemoryLimitError as exc:
-        raise InputFileError(path, str(exc), line) from None
-    return n
 
 
 def _check_ply(path: Path) -> int:
@@ -71,7 +53,7 @@ def _check_ply(path: Path) -> int:
     vertex = next((e for e in elements if e[0] == "vertex"), None)
     if vertex is None:
         raise InputFileError(path, "the PLY header declares no 'element vertex'")
-    n = _declared_points(path, vertex[1], vertex[3])
+    n = declared_points(path, vertex[1], vertex[3])
     first = elements[0] is vertex
     if fmt in ("binary_little_endian", "binary_big_endian") and first and "list" not in vertex[2]:
         need = n * sum(_PLY_SIZES.get(t, 0) for t in vertex[2])
@@ -107,16 +89,6 @@ def _check_ascii_rows(path: Path, header_bytes: int, header_lines: int, n: int, 
         raise InputFileError(path, "non-finite vertex coordinate (NaN or inf)", header_lines + int(rows[k]))
 
 
-def _check_pcd(path: Path) -> int:
-    """The point count a PCD header declares (``POINTS``), checked against the memory limit."""
-    lines, _ = _header(path, b"DATA")
-    for k, ln in enumerate(lines, 1):
-        words = ln.split()
-        if words[:1] == ["POINTS"] and len(words) == 2:
-            return _declared_points(path, words[1], k)
-    raise InputFileError(path, "the PCD header has no POINTS line")
-
-
 def _check_xyz(path: Path) -> int:
     """Every row of an XYZ-like text cloud holds the same number (>= 3) of numbers; returns the row count."""
     _, counts, lines = read_ragged_table(path)
@@ -135,7 +107,7 @@ def _declared_count(path: Path, suffix: str) -> int | None:
     if suffix == ".ply":
         return _check_ply(path)
     if suffix == ".pcd":
-        return _check_pcd(path)
+        return check_pcd(path)
     if suffix in (".xyz", ".xyzn", ".xyzrgb"):
         return _check_xyz(path)
     return None

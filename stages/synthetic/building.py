@@ -215,6 +215,14 @@ def make_scene(*, seed: int = 0, rooms_x: int = 2, rooms_y: int = 2, room_size_x
     Returns
     -------
     Scene
+
+    Examples
+    --------
+    One room 4.5 × 4 m between wall centres (10 cm walls), no doorway, 4 cameras 1.3 m up:
+
+    >>> scene = make_scene(rooms_x=1, rooms_y=1, frames=4)
+    >>> scene.rooms.round(3).tolist(), scene.labels[:2], len(scene.doors), scene.positions[:, 2].tolist()
+    ([[0.075, 0.075, 4.475, 3.975]], ('floor', 'ceiling'), 0, [1.3, 1.3, 1.3, 1.3])
     """
     _check_scene(rooms_x, rooms_y, frames, door_height, wall_height)
     rng = np.random.default_rng(seed)
@@ -260,6 +268,11 @@ def box_corners(boxes: np.ndarray) -> np.ndarray:
     Returns
     -------
     (B, 8, 3) float64
+
+    Examples
+    --------
+    >>> box_corners(np.array([[0.0, 0, 0, 1, 2, 3]]))[0, [0, 1, 2, 4, 7]].tolist()
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 3.0], [0.0, 2.0, 0.0], [1.0, 2.0, 3.0]]
     """
     boxes = np.asarray(boxes, np.float64)
     k = np.arange(8)
@@ -282,6 +295,12 @@ def scene_mesh_arrays(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Metres.
     triangles : (12B, 3) int32
         Triangle ``k`` belongs to box ``k // 12``; normals point outwards.
+
+    Examples
+    --------
+    >>> vertices, triangles = scene_mesh_arrays(np.array([[0.0, 0, 0, 1, 1, 1], [2, 0, 0, 3, 1, 1]]))
+    >>> vertices.shape, triangles.shape, int(triangles[12:].min()), int(triangles[12:].max())
+    ((16, 3), (24, 3), 8, 15)
     """
     vertices = box_corners(boxes).reshape(-1, 3)
     triangles = (_BOX_TRIANGLES[None] + 8 * np.arange(len(vertices) // 8)[:, None, None]).reshape(-1, 3)
@@ -298,6 +317,17 @@ def scene_mesh(scene: Scene):
     Returns
     -------
     open3d.geometry.TriangleMesh
+
+    Examples
+    --------
+    Two unit cubes: 24 triangles, 12 m² of surface:
+
+    >>> import dataclasses
+    >>> scene = dataclasses.replace(make_scene(rooms_x=1, rooms_y=1, frames=1),
+    ...                             boxes=np.array([[0.0, 0, 0, 1, 1, 1], [2, 0, 0, 3, 1, 1]]))
+    >>> mesh = scene_mesh(scene)
+    >>> len(mesh.triangles), round(mesh.get_surface_area(), 6)
+    (24, 12.0)
     """
     import open3d as o3d
 
@@ -317,6 +347,15 @@ def raycasting_scene(scene: Scene):
     Returns
     -------
     open3d.t.geometry.RaycastingScene
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> scene = dataclasses.replace(make_scene(rooms_x=1, rooms_y=1, frames=1),
+    ...                             boxes=np.array([[0.0, 0, 0, 1, 1, 1], [2, 0, 0, 3, 1, 1]]))
+    >>> t_hit, primitive, _ = cast_rays(raycasting_scene(scene), np.array([[1.5, 0.5, 0.5]]), np.array([[1.0, 0, 0]]))
+    >>> round(float(t_hit[0]), 4), int(primitive[0]) // TRIANGLES_PER_BOX
+    (0.5, 1)
     """
     import open3d as o3d
 
@@ -343,6 +382,16 @@ def cast_rays(rc, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarr
         Triangle hit.
     primitive_normals : (N, 3) float32
         Its normal.
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> scene = dataclasses.replace(make_scene(rooms_x=1, rooms_y=1, frames=1),
+    ...                             boxes=np.array([[0.0, 0, 0, 1, 1, 1], [2, 0, 0, 3, 1, 1]]))
+    >>> origins = np.array([[-1.0, 0.5, 0.5], [1.5, 0.5, 0.5], [1.5, 0.5, 2.0]])  # before box 0, between, above
+    >>> t_hit, primitive, normal = cast_rays(raycasting_scene(scene), origins, np.tile([1.0, 0, 0], (3, 1)))
+    >>> [round(float(t), 4) for t in t_hit], (primitive[:2] // TRIANGLES_PER_BOX).tolist(), (normal[0] + 0).tolist()
+    ([1.0, 0.5, inf], [0, 1], [-1.0, 0.0, 0.0])
     """
     import open3d as o3d
 

@@ -122,6 +122,11 @@ def door_approaches(doors: np.ndarray) -> list[np.ndarray]:
     Returns
     -------
     list of (4,) float64
+
+    Examples
+    --------
+    >>> door_approaches(np.array([[1.0, 2.0, 1.9, 2.1]]))[0].round(2).tolist()
+    [0.2, 1.2, 2.7, 2.9]
     """
     return [np.array([d[0] - 0.8, d[1] - 0.8, d[2] + 0.8, d[3] + 0.8]) for d in doors]
 
@@ -183,6 +188,17 @@ def place_furniture(rooms: np.ndarray, path: np.ndarray, approach: list[np.ndarr
     ------
     ValueError
         If room 0's table or room 1's shelf finds no place.
+
+    Examples
+    --------
+    Two rooms and a path through them: room 0 gets its table, room 1 its shelf, every piece stays
+    ``clearance`` (0.55 m) off the path:
+
+    >>> rooms = np.array([[0.0, 0.0, 4.0, 3.0], [4.1, 0, 8.1, 3.0]])
+    >>> path = np.array([[2.0, 1.5], [6.0, 1.5]])
+    >>> pieces = place_furniture(rooms, path, [], 0.55, np.random.default_rng(0))
+    >>> [(p.kind, p.room) for p in pieces][:2], all(_rect_distance(path, p.footprint).min() >= 0.55 for p in pieces)
+    ([('table', 0), ('shelf', 1)], True)
     """
     pieces: list[Piece] = []
     for room, kind in _wanted(len(rooms), rng):

@@ -86,6 +86,14 @@ def room_layout(rooms_x: int, rooms_y: int, sx: float, sy: float) -> RoomLayout:
     Returns
     -------
     RoomLayout
+
+    Examples
+    --------
+    Two rooms of 4 × 3 m: wall centres at x = 0.025, 4.025, 8.025; interiors 5 cm inside them:
+
+    >>> layout = room_layout(2, 1, 4.0, 3.0)
+    >>> layout.xs.round(3).tolist(), layout.rooms.round(3).tolist()
+    ([0.025, 4.025, 8.025], [[0.075, 0.075, 3.975, 2.975], [4.075, 0.075, 7.975, 2.975]])
     """
     t = WALL_THICKNESS
     xs = OFFSET + sx * np.arange(rooms_x + 1)  # wall centre lines

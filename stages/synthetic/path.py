@@ -55,6 +55,14 @@ def camera_rotations(heading: np.ndarray, pitch: float) -> np.ndarray:
     -------
     (F, 3, 3) float64
         Columns: camera x right, y down, z forward, in the map.
+
+    Examples
+    --------
+    Heading +y (90°), 30° down: x right is map +x, z forward is (0, cos 30°, −sin 30°):
+
+    >>> rotation = camera_rotations(np.array([np.pi / 2]), np.radians(30.0))[0]
+    >>> (rotation.round(4) + 0.0).tolist()
+    [[1.0, 0.0, 0.0], [0.0, -0.5, 0.866], [0.0, -0.866, -0.5]]
     """
     c, s = np.cos(heading), np.sin(heading)
     forward = np.stack([c * math.cos(pitch), s * math.cos(pitch), np.full_like(c, -math.sin(pitch))], axis=1)
@@ -152,6 +160,18 @@ def camera_loop(layout: RoomLayout, order: list[tuple[int, int]], ring: bool, li
         Camera→map, looking along the path.
     times : (F,) float64
         Seconds, at 0.5 m/s.
+
+    Examples
+    --------
+    The oval of a single 4 × 4 m room: 4 cameras 1.3 m up, as far apart along the loop as in time
+    (0.5 m/s), all in the room:
+
+    >>> from .layout import room_layout, room_order
+    >>> layout, (order, ring) = room_layout(1, 1, 4.0, 4.0), room_order(1, 1)
+    >>> path, positions, rotations, times = camera_loop(layout, order, ring, [], {}, frames=4, camera_height=1.3,
+    ...                                                 camera_pitch_deg=10.0)
+    >>> times.tolist(), positions[:, 2].tolist(), bool((np.abs(positions[:, :2] - 2.025) < 1.0).all())
+    ([0.0, 1.80279, 3.60558, 5.40837], [1.3, 1.3, 1.3, 1.3], True)
     """
     way = _waypoints(layout, order, ring, links, door_of)
     smooth = _chaikin(np.array(way), 4)

@@ -42,7 +42,14 @@ class SyntheticDump:
 
 
 def room_boxes(room_x: float, room_y: float) -> np.ndarray:
-    """Axis-aligned solid boxes (x0, y0, z0, x1, y1, z1) of the scene in the z-up map frame, metres."""
+    """Axis-aligned solid boxes (x0, y0, z0, x1, y1, z1) of the scene in the z-up map frame, metres.
+
+    Four walls, then the island (1.2 × 0.8 m, 0.9 m high) at the room's centre, a cabinet and a shelf:
+
+    >>> boxes = room_boxes(4.0, 3.0)
+    >>> len(boxes), boxes[0].tolist(), boxes[4].tolist()
+    (7, [-0.1, -0.1, 0.0, 4.1, 0.0, 2.5], [1.4, 1.1, 0.0, 2.6, 1.9, 0.9])
+    """
     t, h = WALL_THICKNESS, WALL_HEIGHT
     walls = [
         (-t, -t, 0, room_x + t, 0, h),
@@ -71,7 +78,14 @@ def _box_mesh(boxes: np.ndarray):
 
 
 def keyframe_loop(room_x: float, room_y: float, n_keyframes: int) -> tuple[np.ndarray, np.ndarray]:
-    """Camera centres (F, 3) and camera→map rotations (F, 3, 3) on an ellipse, looking ahead."""
+    """Camera centres (F, 3) and camera→map rotations (F, 3, 3) on an ellipse, looking ahead.
+
+    The ellipse's semi-axes are 0.3 × the room (3 m and 1.8 m for 10 × 6 m), about its centre (5, 3):
+
+    >>> positions, rotations = keyframe_loop(10.0, 6.0, 4)
+    >>> positions.round(3).tolist()
+    [[8.0, 3.0, 1.2], [5.0, 4.8, 1.2], [2.0, 3.0, 1.2], [5.0, 1.2, 1.2]]
+    """
     angle = np.linspace(0, 2 * np.pi, n_keyframes, endpoint=False)
     a, b = 0.3 * room_x, 0.3 * room_y
     cx, cy = room_x / 2, room_y / 2
@@ -105,6 +119,14 @@ def make_room_dump(*, seed: int = 0, room_x: float = 10.0, room_y: float = 6.0, 
         Farthest distance a keyframe observes, metres.
     fov_deg : float
         Horizontal and vertical field of view, degrees.
+
+    Examples
+    --------
+    The dump is in the ORB-SLAM world (y down): the first keyframe, at map (8, 3, 1.2), is at (8, −1.2, 3):
+
+    >>> dump = make_room_dump(n_keyframes=4, n_points=200)
+    >>> dump.positions[0].round(3).tolist(), len(dump.times), bool((np.diff(dump.obs_frame) >= 0).all())
+    ([8.0, -1.2, 3.0], 4, True)
     """
     rng = np.random.default_rng(seed)
     boxes = room_boxes(room_x, room_y)
@@ -170,14 +192,32 @@ def _visible_points(mesh, points: np.ndarray, positions: np.ndarray, rotations: 
 
 
 def rotation_to_quaternion_xyzw(rotations: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N, 4) in x, y, z, w order of rotation matrices (N, 3, 3)."""
+    """Unit quaternions (N, 4) in x, y, z, w order of rotation matrices (N, 3, 3).
+
+    >>> rotation_to_quaternion_xyzw(np.array([np.eye(3), np.diag([1.0, -1, -1])])).tolist()  # half a turn about x
+    [[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0]]
+    """
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(rotations).as_quat()  # scipy's order is x, y, z, w
 
 
 def write_orbslam_dump(dump: SyntheticDump, folder: str | Path, name: str = "synthetic") -> tuple[Path, Path]:
-    """Write ``<name>_key_frame_trajectory.txt`` (TUM) and ``<name>_map_pts_and_keyframes.txt``."""
+    """Write ``<name>_key_frame_trajectory.txt`` (TUM) and ``<name>_map_pts_and_keyframes.txt``.
+
+    One keyframe at time 0.5 seeing one of two points (a point line lists the times of its keyframes):
+
+    >>> import tempfile
+    >>> points = np.array([[0.0, 0, 1], [4, 5, 6]])
+    >>> dump = SyntheticDump(np.array([0.5]), np.array([[1.0, 2, 3]]), np.eye(3)[None], points,
+    ...                      np.zeros(1, np.int32), np.array([1], np.int32), np.zeros((0, 6)))
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     trajectory, points = write_orbslam_dump(dump, d)
+    ...     print(trajectory.read_text() + points.read_text(), end="")
+    0.500000 1.0000000 2.0000000 3.0000000 0.0000000 0.0000000 0.0000000 1.0000000
+    0.000000 0.000000 1.000000
+    4.000000 5.000000 6.000000 0.500000
+    """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     quats = rotation_to_quaternion_xyzw(dump.rotations)

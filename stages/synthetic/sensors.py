@@ -58,8 +58,6 @@ class DepthCamera:
     depth_max: float = 6.0
 
 
-
-
 def render_depth(scene: Scene, rc=None, *, camera: DepthCamera = DepthCamera(), noise: float = 1.0,
                  missing_fraction: float = 0.01, max_incidence_deg: float = 85.0, seed: int = 0,
                  observed: ObservedArea | None = None) -> tuple[np.ndarray, dict]:
@@ -162,6 +160,19 @@ def cast_laser_scans(scene: Scene, rc=None, *, height: float = 0.3, beams: int =
     scans : LaserScans
     report : dict
         ``scans``, ``beams``, ``laser_returns``, ``laser_no_return``.
+
+    Examples
+    --------
+    A wall 2 m ahead of the one pose: of 4 beams (behind, right, ahead, left) only the one ahead returns:
+
+    >>> import dataclasses
+    >>> from .building import make_scene
+    >>> wall, look_x = np.array([[2.0, -1, 0, 2.1, 1, 1]]), np.array([[[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]])
+    >>> scene = dataclasses.replace(make_scene(rooms_x=1, rooms_y=1, frames=1), boxes=wall, labels=("wall",),
+    ...                             positions=np.array([[0.0, 0, 0.5]]), rotations=look_x)
+    >>> scans, report = cast_laser_scans(scene, beams=4, noise=0.0)
+    >>> [round(float(r), 4) for r in scans.ranges[0]], report["laser_returns"]
+    ([inf, inf, 2.0, inf], 1)
     """
     rc = raycasting_scene(scene) if rc is None else rc
     rng = np.random.default_rng([seed, 2])
@@ -210,6 +221,19 @@ def sample_edge_features(scene: Scene, *, spacing: float = 0.15, seed: int = 0) 
         Metres.
     box : (N,) int64
         The box each point lies on.
+
+    Examples
+    --------
+    With a spacing longer than every edge, a box gives its 8 corners and one point on each of 4 edges:
+
+    >>> import dataclasses
+    >>> from .building import make_scene
+    >>> wall, look_x = np.array([[2.0, -1, 0, 2.1, 1, 1]]), np.array([[[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]])
+    >>> scene = dataclasses.replace(make_scene(rooms_x=1, rooms_y=1, frames=1), boxes=wall, labels=("wall",),
+    ...                             positions=np.array([[0.0, 0, 0.5]]), rotations=look_x)
+    >>> points, box = sample_edge_features(scene, spacing=5.0)
+    >>> len(points), points[:2].tolist(), set(box.tolist())
+    (12, [[2.0, -1.0, 0.0], [2.1, -1.0, 0.0]], {0})
     """
     rng = np.random.default_rng([seed, 3])
     labels = np.array(scene.labels)
@@ -257,6 +281,20 @@ def observe_features(points: np.ndarray, positions: np.ndarray, rotations: np.nd
     -------
     obs_frame, obs_point : (E,) int32
         Sorted by frame.
+
+    Examples
+    --------
+    Behind the wall 2 m ahead (point 0) is hidden, behind the camera (point 3) out of view:
+
+    >>> import dataclasses
+    >>> from .building import make_scene
+    >>> wall, look_x = np.array([[2.0, -1, 0, 2.1, 1, 1]]), np.array([[[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]])
+    >>> scene = dataclasses.replace(make_scene(rooms_x=1, rooms_y=1, frames=1), boxes=wall, labels=("wall",),
+    ...                             positions=np.array([[0.0, 0, 0.5]]), rotations=look_x)
+    >>> points = np.array([[3.0, 0, 0.5], [1.0, 0, 0.5], [1.0, 0.2, 0.5], [-1.0, 0, 0.5]])
+    >>> frames, seen = observe_features(points, scene.positions, scene.rotations, raycasting_scene(scene))
+    >>> frames.tolist(), seen.tolist()
+    ([0, 0], [1, 2])
     """
     frames, cands, dirs, dists = [], [], [], []
     for f in range(len(positions)):

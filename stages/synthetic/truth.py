@@ -44,6 +44,19 @@ def scene_geometry(scene: Scene, *, resolution: float = 0.05, padding: float = 0
     -------
     GridGeometry
         Any grid of that resolution with a whole-cell origin shares its lattice.
+
+    Examples
+    --------
+    A 1 × 0.75 m building with 0.25 m of padding, on 0.25 m cells:
+
+    >>> import dataclasses
+    >>> from .building import make_scene
+    >>> boxes = np.array([[0.0, 0, -0.05, 1, 0.75, 0], [0.25, 0.25, 0, 0.5, 0.5, 0.5], [0.5, 0, 0.6, 1, 0.25, 0.7]])
+    >>> scene = dataclasses.replace(make_scene(rooms_x=1, rooms_y=1, frames=1), footprint=np.array([0.0, 0, 1, 0.75]),
+    ...                             boxes=boxes, labels=("floor", "crate", "table_top"))
+    >>> g = scene_geometry(scene, resolution=0.25, padding=0.25)
+    >>> g.origin_x, g.origin_y, g.width, g.height
+    (-0.25, -0.25, 6, 5)
     """
     f = scene.footprint
     return auto_geometry(np.array([[f[0], f[1]], [f[2], f[3]]]), resolution, padding)
@@ -75,6 +88,22 @@ def ground_truth_cells(scene: Scene, geometry: GridGeometry, *, min_obstacle_hei
     Returns
     -------
     (H, W) int8
+
+    Examples
+    --------
+    A crate (0 to 0.5 m) and a table top from 0.6 to 0.7 m: a band up to 0.6 includes the table top (closed
+    interval), one up to 0.55 does not:
+
+    >>> import dataclasses
+    >>> from .building import make_scene
+    >>> boxes = np.array([[0.0, 0, -0.05, 1, 0.75, 0], [0.25, 0.25, 0, 0.5, 0.5, 0.5], [0.5, 0, 0.6, 1, 0.25, 0.7]])
+    >>> scene = dataclasses.replace(make_scene(rooms_x=1, rooms_y=1, frames=1), footprint=np.array([0.0, 0, 1, 0.75]),
+    ...                             boxes=boxes, labels=("floor", "crate", "table_top"))
+    >>> g = scene_geometry(scene, resolution=0.25, padding=0.25)
+    >>> ground_truth_cells(scene, g, min_obstacle_height=0.1, max_obstacle_height=0.6)[1:4, 1:5].tolist()
+    [[0, 0, 100, 100], [0, 100, 0, 0], [0, 0, 0, 0]]
+    >>> int((ground_truth_cells(scene, g, min_obstacle_height=0.1, max_obstacle_height=0.55) == 100).sum())
+    1
     """
     if not min_obstacle_height < max_obstacle_height:
         raise ValueError(f"min_obstacle_height ({min_obstacle_height}) must be < max_obstacle_height "
@@ -139,6 +168,12 @@ def ternary_of(cells: np.ndarray, geometry: GridGeometry, frame_xy: np.ndarray) 
     Returns
     -------
     TernaryGrid
+
+    Examples
+    --------
+    >>> grid = ternary_of(np.array([[0, 100, -1]], np.int8), GridGeometry(0.0, 0.0, 1.0, 3, 1), np.zeros((1, 2)))
+    >>> grid.p_free.tolist(), grid.frame_xy.tolist()
+    ([[1.0, 0.0, nan]], [[0.0, 0.0]])
     """
     p_free = np.where(cells == FREE, 1.0, np.where(cells == OCCUPIED, 0.0, np.nan)).astype(np.float32)
     return TernaryGrid(geometry, cells, p_free, np.asarray(frame_xy, np.float64))
