@@ -22,7 +22,8 @@ from stages.model import CounterGrid, PointMap
 from stages.online import IncrementalMapper, replay
 
 from .config import PipelineConfig, StageConfig
-from .runner import RunResult, run_pipeline, run_stage
+from .runner import RunResult, _read_files, run_pipeline, run_stage
+from .staging import Staging, disk_error
 
 
 def _split_at_grid(cfg: PipelineConfig) -> tuple[tuple[StageConfig, ...], StageConfig, tuple[StageConfig, ...]]:
@@ -56,15 +57,28 @@ def _downstream(later: tuple[StageConfig, ...], grid_name: str, available: set[s
 
 
 def _maps_from_counters(counters: CounterGrid, grid_name: str, later: tuple[StageConfig, ...], upstream: RunResult,
-                        *, snapshot_path: Path | None = None) -> dict:
+                        output_dir: Path, read_files: set[str], *, snapshot_path: Path | None = None) -> dict:
     """Run the stages downstream of the grid stage on ``counters``, one by one through the runner's
-    :func:`run_stage` without a cache (``upstream``: the run of the stages before it). Returns the
-    outputs by stage name."""
+    :func:`run_stage` without a cache (``upstream``: the run of the stages before it), their files staged
+    in ``output_dir`` and moved into place together when all are written (none may overwrite one of
+    ``read_files``). Returns the outputs by stage name."""
     outputs = {**upstream.outputs, grid_name: {"counters": counters}}
     # the grid's key is a placeholder, not of the counters' content: nothing downstream may be cached
     keys = {**{r.name: r.key for r in upstream.records}, grid_name: "online"}
-    for sc in _downstream(later, grid_name, set(upstream.outputs), snapshot_path=snapshot_path):
-        outputs[sc.name], _, keys[sc.name] = run_stage(sc, outputs, keys, None)
+    # all or nothing, as a batch run: the sinks write into a staging folder, moved into place at the end
+    staging = Staging(output_dir)
+    try:
+        for sc in _downstream(later, grid_name, set(upstream.outputs), snapshot_path=snapshot_path):
+            staged = staging.redirect(sc)
+            try:
+                result, _, keys[sc.name] = run_stage(staged, outputs, keys, None)
+            except OSError as exc:  # a full disk, a read-only folder
+                raise disk_error(staged, exc, staging) from None
+            outputs[sc.name] = staging.final_result(result)
+        staging.commit(read_files)
+    except BaseException:
+        staging.abort()
+        raise
     return outputs
 
 
@@ -126,8 +140,10 @@ def run_online(cfg: PipelineConfig, *, snapshot_every: int = 100, rebuild_every:
         echo(f"  online: replaying {cloud.n_frames} keyframes (snapshot every {snapshot_every}, "
              f"rebuild every {rebuild_every or 'never'})")
 
+    read = _read_files(cfg)
+
     def snapshot(path: Path) -> None:
-        _maps_from_counters(mapper.counters(), grid_stage.name, later, result, snapshot_path=path)
+        _maps_from_counters(mapper.counters(), grid_stage.name, later, result, online_dir, read, snapshot_path=path)
 
     latencies, rows = _replay(cloud, mapper, snapshot_every=snapshot_every, online_dir=online_dir,
                               snapshot=snapshot, echo=echo)
@@ -135,7 +151,7 @@ def run_online(cfg: PipelineConfig, *, snapshot_every: int = 100, rebuild_every:
     start = time.perf_counter()
     mapper.rebuild(count=False)
     rebuild_seconds = time.perf_counter() - start
-    board = _maps_from_counters(mapper.counters(), grid_stage.name, later, result)
+    board = _maps_from_counters(mapper.counters(), grid_stage.name, later, result, cfg.output_dir, read)
     lat = np.array(latencies) * 1e3
     stats = {"keyframes": len(latencies), "median_ms": float(np.median(lat)), "p95_ms": float(np.percentile(lat, 95)),
              "max_ms": float(lat.max()), "rebuilds": mapper.rebuilds, "full_rebuild_s": rebuild_seconds}
