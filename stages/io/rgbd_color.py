@@ -63,7 +63,7 @@ def _color_generic(sequence: RgbdSequence, path: str | Path, color_dir: str) -> 
 
 def list_color_frames(layout: str, sequence: RgbdSequence, path: str | Path, *, color_dir: str = "rgb",
                       tolerance: float = 0.02) -> tuple[str, ...]:
-    """List the colour image of each depth frame of ``sequence``.
+    r"""List the colour image of each depth frame of ``sequence``.
 
     ``7scenes``: ``frame-N.color.jpg`` (or ``.png``) beside ``frame-N.depth.png``. ``tum``: the image of
     ``rgb.txt`` (or ``rgb/<timestamp>.png``) nearest in time to the depth frame, within ``tolerance``
@@ -92,6 +92,18 @@ def list_color_frames(layout: str, sequence: RgbdSequence, path: str | Path, *, 
     ------
     InputFileError
         Naming what is missing.
+
+    Examples
+    --------
+    TUM: each depth frame takes the colour image nearest in time (1.01 → 1.00, 1.09 → 1.10):
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     _ = (Path(d) / "rgb.txt").write_text("# colour images\n1.00 rgb/1.00.png\n1.10 rgb/1.10.png\n")
+    ...     depth = (str(Path(d) / "depth" / "1.01.png"), str(Path(d) / "depth" / "1.09.png"))
+    ...     seq = RgbdSequence(depth, np.array([1.01, 1.09]), np.zeros((2, 3)), np.repeat(np.eye(3)[None], 2, 0))
+    ...     [Path(p).name for p in list_color_frames("tum", seq, d)]
+    ['1.00.png', '1.10.png']
     """
     if layout == "7scenes":
         return _color_7scenes(sequence)

@@ -64,6 +64,13 @@ def laserscan_ranges(msg: Any, *, far_as_no_return: bool = True) -> np.ndarray:
     -------
     (B,) float32
         Metres; ``+inf`` no return, NaN invalid.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as NS
+    >>> scan = NS(ranges=[1.0, 0.05, 12.0, float("inf"), float("nan"), 0.0], range_min=0.1, range_max=10.0)
+    >>> laserscan_ranges(scan).tolist(), laserscan_ranges(scan, far_as_no_return=False).tolist()[2]
+    ([1.0, nan, inf, inf, nan, nan], nan)
     """
     r = np.asarray(msg.ranges, np.float32).copy()
     with np.errstate(invalid="ignore"):
@@ -112,6 +119,16 @@ def pointcloud2_xyz(msg: Any) -> tuple[np.ndarray, int]:
     ------
     ValueError
         A missing x/y/z field, a field beyond ``point_step``, or less data than the header announces.
+
+    Examples
+    --------
+    Two points of 16 bytes (x, y, z float32 and 4 bytes of padding); the second has a NaN and is dropped:
+
+    >>> from types import SimpleNamespace as NS
+    >>> fields = [NS(name=n, datatype=7, offset=4 * i) for i, n in enumerate("xyz")]
+    >>> data = np.array([[1, 2, 3, 0], [np.nan, 0, 0, 0]], "<f4").view(np.uint8).ravel()
+    >>> pointcloud2_xyz(NS(fields=fields, is_bigendian=False, width=2, height=1, point_step=16, row_step=32, data=data))
+    (array([[1., 2., 3.]]), 1)
     """
     order = ">" if msg.is_bigendian else "<"
     width, height, step, row_step = int(msg.width), int(msg.height), int(msg.point_step), int(msg.row_step)
@@ -160,6 +177,13 @@ def depth_image(msg: Any) -> tuple[np.ndarray, float]:
     ------
     ValueError
         Another encoding (colour, 8-bit, compressed…), or less data than the header announces.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as NS
+    >>> data = np.array([232, 3, 0, 0], np.uint8)  # 1000 and 0, little-endian uint16
+    >>> depth_image(NS(encoding="16UC1", is_bigendian=False, height=1, width=2, step=4, data=data))
+    (array([[1000,    0]], dtype=uint16), 1000.0)
     """
     encoding = str(msg.encoding)
     if encoding not in DEPTH_ENCODINGS:
@@ -184,6 +208,12 @@ def camera_intrinsics(msg: Any) -> tuple[float, float, float, float, int, int]:
     ------
     ValueError
         A non-positive or non-finite focal length (an uncalibrated camera has K = 0).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as NS
+    >>> camera_intrinsics(NS(K=[525.0, 0, 319.5, 0, 526.0, 239.5, 0, 0, 1], width=640, height=480))  # ROS 1: K
+    (525.0, 526.0, 319.5, 239.5, 640, 480)
     """
     k = np.asarray(msg.k if hasattr(msg, "k") else msg.K, np.float64).reshape(-1)
     fx, fy, cx, cy = float(k[0]), float(k[4]), float(k[2]), float(k[5])
