@@ -10,8 +10,10 @@
 #          visit/occupied counters → p_free → free/occupied/unknown.
 # depth:   the depth frames → a level scan of the same band (pointcloud_to_laserscan style) → log-odds
 #          with the inverse range sensor model → free/occupied/unknown.
-# scores:  each map against the truth, and the sparse map against the depth map (eval.compare: JSON +
-#          overlay PNG); each map as map_server PGM + YAML and a PNG preview.
+# scores:  each map against the truth twice: the solid truth (every cell a solid in the band covers) and
+#          the observable truth (only the obstacle cells beside free floor: the surfaces a sensor can see,
+#          the inside of walls and cabinets unknown); and the sparse map against the depth map
+#          (eval.compare: JSON + overlay PNG); each map as map_server PGM + YAML and a PNG preview.
 description: synthetic building → sparse feature map and Kinect-depth map, scored against the exact ground truth
 output_dir: cloudgrid-demo
 stages:
@@ -71,6 +73,14 @@ stages:
     name: score.depth_vs_truth
     inputs: {ternary: depth.map, reference: scene}
     params: {metrics: depth_vs_truth.json, overlay: depth_vs_truth.png}
+  - stage: eval.compare
+    name: score.sparse_vs_observable
+    inputs: {ternary: sparse.map, reference: scene}
+    params: {reference_obstacles: surfaces, metrics: sparse_vs_observable.json, overlay: sparse_vs_observable.png}
+  - stage: eval.compare
+    name: score.depth_vs_observable
+    inputs: {ternary: depth.map, reference: scene}
+    params: {reference_obstacles: surfaces, metrics: depth_vs_observable.json, overlay: depth_vs_observable.png}
   - stage: eval.compare
     name: score.sparse_vs_depth
     inputs: {ternary: sparse.map, reference: depth.map}

@@ -98,7 +98,8 @@ def test_demo_maps_scores_and_writes_everything(tmp_path, capsys, nav2):
     assert code == 0
     out = tmp_path / "demo"
     expected = {f"{m}_map.{ext}" for m in ("sparse", "depth") for ext in ("yaml", "pgm", "png")}
-    expected |= {f"{a}_vs_{b}.{ext}" for a, b in (("sparse", "truth"), ("depth", "truth"), ("sparse", "depth"))
+    expected |= {f"{a}_vs_{b}.{ext}" for a, b in (("sparse", "truth"), ("depth", "truth"), ("sparse", "observable"),
+                                                  ("depth", "observable"), ("sparse", "depth"))
                  for ext in ("json", "png")}
     expected |= {"truth.png", "metrics.md"}
     assert {p.name for p in out.iterdir()} == expected

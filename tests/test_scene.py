@@ -282,8 +282,9 @@ def test_demo_outputs_match_the_documented_camera(demo):
                   - [truth.geometry.origin_x, truth.geometry.origin_y]) / truth.geometry.resolution
         assert grid.geometry.resolution == truth.geometry.resolution and np.allclose(offset, np.round(offset))
     names = [r.name for r in demo.records]
-    assert [n for n in names if n.startswith("score.")] == ["score.sparse_vs_truth", "score.depth_vs_truth",
-                                                             "score.sparse_vs_depth"]
+    assert [n for n in names if n.startswith("score.")] == [
+        "score.sparse_vs_truth", "score.depth_vs_truth", "score.sparse_vs_observable", "score.depth_vs_observable",
+        "score.sparse_vs_depth"]
 
 
 def _on_truth_lattice(grid: TernaryGrid, truth: TernaryGrid) -> np.ndarray:

@@ -29,14 +29,17 @@ class CompareParams(StageParams):
     tolerance: int = param(1, unit="cells", ge=0, le=50,
                            description="slack of precision/recall/f1_within: an obstacle found within this many "
                                        "cells (Chebyshev) counts")
+    reference_obstacles: Literal["solid", "surfaces"] = param(
+        "solid", description="solid: every obstacle cell of the reference; surfaces: only those beside a free "
+                             "reference cell, the inside of solids unknown (the observable truth)")
     metrics: OutputPath = param("compare.json", description="metrics JSON to write, relative to output_dir")
     overlay: OutputPath = param("compare.png", description="overlay PNG (agree / missed / extra / unknown)")
 
 
-@stage("eval.compare", version=2, params=CompareParams, inputs=("ternary", "reference"), outputs=("files",),
+@stage("eval.compare", version=3, params=CompareParams, inputs=("ternary", "reference"), outputs=("files",),
        sink=True, description="Score a map against a reference (completeness, accuracy, ratio correct, "
-                              "occupied P/R/F1/IoU, ADNN, false free, P/R/F1 within k cells) after aligning "
-                              "them; JSON + overlay PNG")
+                              "occupied P/R/F1/IoU, ADNN, false free, P/R/F1 within k cells, wall thickness) "
+                              "after aligning them; JSON + overlay PNG")
 def run_compare(inputs: dict, params: CompareParams) -> dict:
     from stages.eval.files import write_comparison
     from stages.eval.metrics import compare_maps, metrics_report
@@ -45,7 +48,8 @@ def run_compare(inputs: dict, params: CompareParams) -> dict:
         comparison = compare_maps(inputs["ternary"], inputs["reference"], align=params.align,
                                   resolution=params.resolution, image_motion=params.image_motion,
                                   estimate_scale=params.estimate_scale, tolerance=params.tolerance,
-                                  image_scale=params.image_scale)
+                                  image_scale=params.image_scale,
+                                  reference_obstacles=params.reference_obstacles)
     except ValueError as exc:
         empty = "no known cells" in str(exc)
         raise ValueError(str(exc) if empty else f"param 'align' ({params.align}): {exc}") from None

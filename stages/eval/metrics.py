@@ -19,10 +19,11 @@ import numpy as np
 from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
 from .align import align_by_image, similarity_from_trajectories
 from .resample import _apply, axis_aligned, known_bounds, lattice_covering, resample_cells, transform_scale
+from .shape import obstacle_surfaces, wall_thickness
 
 #: the headline metrics: the runner's metrics table and ``cloudgrid compare`` print these
 REPORTED_METRICS = ("completeness", "accuracy", "ratio_correct", "precision", "recall", "f1", "iou", "adnn",
-                    "f1_within", "false_free")
+                    "f1_within", "false_free", "thickness", "ref_thickness")
 
 
 def _mean_distance(from_mask: np.ndarray, to_mask: np.ndarray, resolution: float) -> float:
@@ -125,7 +126,10 @@ def map_metrics(map_cells: np.ndarray, ref_cells: np.ndarray, resolution: float,
           symmetric average distance to the nearest neighbour, via ``cv2.distanceTransform``);
         - the cell counts behind them. Undefined ratios (a zero denominator) are NaN;
         - :func:`safety_metrics`: ``false_free`` and ``precision_within``, ``recall_within``,
-          ``f1_within`` (within ``tolerance`` cells).
+          ``f1_within`` (within ``tolerance`` cells);
+        - ``thickness``, ``ref_thickness``: the mean thickness in cells
+          (:func:`~stages.eval.shape.wall_thickness`) of the map's occupied cells the reference knows,
+          and of the reference's occupied cells.
 
     Examples
     --------
@@ -154,7 +158,8 @@ def map_metrics(map_cells: np.ndarray, ref_cells: np.ndarray, resolution: float,
             "iou": _ratio(tp, tp + fp + fn), "adnn": (a + b) / 2, "adnn_map_to_ref": a, "adnn_ref_to_map": b,
             "ref_known_cells": n_ref, "map_known_cells": int(map_known.sum()), "both_known_cells": n_both,
             "correct_cells": n_same, "true_positive": tp, "false_positive": fp, "false_negative": fn,
-            **safety_metrics(map_cells, ref_cells, tolerance=tolerance)}
+            **safety_metrics(map_cells, ref_cells, tolerance=tolerance),
+            "thickness": wall_thickness(map_occ & ref_known), "ref_thickness": wall_thickness(ref_occ)}
 
 
 @dataclass(frozen=True)
@@ -169,7 +174,8 @@ class Comparison:
     transform : (3, 3) float64
         Map → reference.
     metrics : dict
-        :func:`map_metrics`, plus ``overlap`` (share of the map's known cells the reference knows).
+        :func:`map_metrics`, plus ``overlap`` (share of the map's known cells the reference knows) and
+        ``reference_obstacles`` (``solid`` or ``surfaces``: what the reference's obstacles were).
     alignment : dict
         ``method`` and what it found (``scale``, ``rotation_deg``, ``translation``, ``rmse`` / ``score``).
     """
@@ -216,7 +222,8 @@ def _no_overlap(align: str, corners: np.ndarray, ref_lo: np.ndarray, ref_hi: np.
 def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
                  align: Literal["none", "similarity", "image"] = "none", resolution: float | None = None,
                  image_motion: Literal["euclidean", "affine"] = "euclidean", estimate_scale: bool = True,
-                 tolerance: int = 1, image_scale: Literal["fixed", "search"] = "fixed") -> Comparison:
+                 tolerance: int = 1, image_scale: Literal["fixed", "search"] = "fixed",
+                 reference_obstacles: Literal["solid", "surfaces"] = "solid") -> Comparison:
     """Align ``map_grid`` to ``reference``, resample both onto one lattice and score the map.
 
     Parameters
@@ -240,6 +247,11 @@ def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
         ``align="image"``: ``fixed``: the maps share their units; ``search``: find the scale too
         (:func:`~stages.eval.scale_search.align_by_image_scale`; a published picture of unknown
         resolution).
+    reference_obstacles : {"solid", "surfaces"}
+        ``solid``: score against every obstacle cell of the reference; ``surfaces``: only against those
+        beside a free reference cell, the inside of solids unknown
+        (:func:`~stages.eval.shape.obstacle_surfaces` on the common lattice, after the alignment: the
+        observable truth of a ground truth that fills its solids).
 
     Returns
     -------
@@ -274,12 +286,17 @@ def compare_maps(map_grid: TernaryGrid, reference: TernaryGrid, *,
                                res, anchor=(rg.origin_x, rg.origin_y))
     map_cells = resample_cells(map_grid.cells, mg, lattice, transform=transform)
     ref_cells = resample_cells(reference.cells, rg, lattice)
+    if reference_obstacles == "surfaces":
+        ref_cells = obstacle_surfaces(ref_cells)
+    elif reference_obstacles != "solid":
+        raise ValueError(f"unknown reference_obstacles {reference_obstacles!r} (expected 'solid' or 'surfaces')")
     map_known = map_cells != UNKNOWN
     overlap = int((map_known & (ref_cells != UNKNOWN)).sum())
     if overlap == 0:
         raise _no_overlap(align, corners, ref_lo, ref_hi)
     metrics = map_metrics(map_cells, ref_cells, res, tolerance=tolerance)
     metrics["overlap"] = overlap / int(map_known.sum())
+    metrics["reference_obstacles"] = reference_obstacles
     return Comparison(lattice, map_cells, ref_cells, transform, metrics, alignment)
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..eval.shape import obstacle_surfaces
 from ..grid.geometry import auto_geometry
 from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
 from .building import Scene
@@ -129,7 +130,8 @@ def observable_cells(cells: np.ndarray) -> np.ndarray:
     An occupied cell stays occupied when it shares an edge with a free cell (it holds part of an
     obstacle's boundary with the free space, where a ray can end); the occupied cells inside a solid
     (the core of a thick wall, of a cabinet) become :data:`~stages.model.UNKNOWN`: no sensor sees them,
-    so a map is neither right nor wrong there. Free and unknown cells are kept.
+    so a map is neither right nor wrong there. Free and unknown cells are kept
+    (:func:`stages.eval.shape.obstacle_surfaces`).
 
     Parameters
     ----------
@@ -146,12 +148,7 @@ def observable_cells(cells: np.ndarray) -> np.ndarray:
     >>> int((observable_cells(c) == 100).sum()), int(observable_cells(c)[2, 2])
     (8, -1)
     """
-    occupied = cells == OCCUPIED
-    free = np.pad(cells == FREE, 1)
-    beside_free = free[:-2, 1:-1] | free[2:, 1:-1] | free[1:-1, :-2] | free[1:-1, 2:]
-    out = cells.copy()
-    out[occupied & ~beside_free] = UNKNOWN
-    return out
+    return obstacle_surfaces(cells)
 
 
 def ternary_of(cells: np.ndarray, geometry: GridGeometry, frame_xy: np.ndarray) -> TernaryGrid:

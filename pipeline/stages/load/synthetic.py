@@ -63,6 +63,9 @@ class SyntheticParams(StageParams):
     reference_area: Literal["observed", "building"] = param(
         "observed", description="ground truth known where the depth camera saw (observed) or everywhere in the "
                                 "building")
+    truth: Literal["solid", "observable"] = param(
+        "solid", description="the reference's obstacles: solid: the whole footprint of every solid in the band; "
+                             "observable: only the cells beside free floor, the inside of solids unknown")
     make_depth: bool = param(True, description="render depth frames (else an empty depth artifact)")
     make_scans: bool = param(True, description="cast laser scans (else no scans)")
     make_cloud: bool = param(True, description="make the sparse feature map (else an empty cloud)")
@@ -120,10 +123,10 @@ def run_synthetic(inputs: dict, params: SyntheticParams) -> dict:
     camera = DepthCamera(params.width, params.height, params.fx, params.fy, params.cx, params.cy,
                          params.depth_min, params.depth_max)
     kwargs = params.model_dump()
-    for key in ("width", "height", "fx", "fy", "cx", "cy", "depth_min", "depth_max", "reference_area"):
+    for key in ("width", "height", "fx", "fy", "cx", "cy", "depth_min", "depth_max", "reference_area", "truth"):
         kwargs.pop(key)
     out = generate(camera=camera, **kwargs)
-    truth = out.truth
+    truth = out.truth if params.truth == "solid" else out.observable
     if params.reference_area == "observed":
         cells = np.where(out.observed, truth.cells, UNKNOWN).astype(np.int8)
         truth = ternary_of(cells, truth.geometry, truth.frame_xy)
