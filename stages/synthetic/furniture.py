@@ -234,6 +234,16 @@ def place_sockets(rooms: np.ndarray, placed: list[np.ndarray], approach: list[np
     Returns
     -------
     list of Piece
+
+    Examples
+    --------
+    Each plate is 2 cm thick and spans 0.26 to 0.34 m in height; each room gets 2 to 4:
+
+    >>> rooms = np.array([[0.0, 0.0, 4.0, 3.0], [4.1, 0, 8.1, 3.0]])
+    >>> sockets = place_sockets(rooms, [], [], np.random.default_rng(0))
+    >>> sorted({(round(b[2], 2), round(b[5], 2), round(min(b[3] - b[0], b[4] - b[1]), 3)) for s in sockets
+    ...         for b in s.boxes.tolist()}), [s.room for s in sockets]
+    ([(0.26, 0.34, 0.02)], [0, 0, 0, 0, 1, 1, 1, 1])
     """
     sockets: list[Piece] = []
     for room in range(len(rooms)):
