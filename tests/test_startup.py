@@ -97,7 +97,9 @@ def heavy_in(modules: list[str]) -> list[str]:
 
 @pytest.mark.parametrize("argv", [("--help",), ("stages",),
                                   ("validate", "configs/kitti00.yaml")], ids=" ".join)
-def test_listing_and_validating_import_no_heavy_library(tmp_path, argv):
+def test_listing_and_validating_import_no_heavy_library(tmp_path, request, argv):
+    if argv[0] == "validate":
+        request.getfixturevalue("shared_data")  # configs/kitti00.yaml reads ../shared/data: skipped without it
     code, modules, _ = run_fresh(tmp_path, *argv)
     assert code == 0
     assert heavy_in(modules) == []
