@@ -58,6 +58,11 @@ LOGODDS = [{"stage": "grid.logodds", "params": {"resolution": 0.2}}, {"stage": "
            {"stage": "export.map_server", "params": {"path": "m.yaml"}}]
 
 
+#: the runs' memory limit (``--max-memory``): a mutated coordinate far out makes a grid that is refused
+#: quickly under it; under the default limit (half the RAM) such a grid is computed, and takes a minute
+MAX_MEMORY = "1GB"
+
+
 class Hang(Exception):
     pass
 
@@ -115,6 +120,12 @@ def readers(work: Path) -> dict[str, tuple[str, bytes, callable]]:
     return table
 
 
+def _log(work: Path, name: str, ops: list, text: str) -> None:
+    """Append a bad case (its mutations, to replay it with :func:`mutate`, and what happened) to tracebacks.txt."""
+    with (work / "tracebacks.txt").open("a") as fh:
+        fh.write(f"--- {name} {ops!r}\n{text}\n")
+
+
 def _ops(rng: random.Random) -> list:
     return [(rng.choice(OPS), rng.randrange(1 << 20), bytes(rng.randrange(256) for _ in range(rng.randint(1, 6))),
              rng.randrange(256)) for _ in range(rng.randint(1, 3))]
@@ -138,7 +149,7 @@ def run_case(work: Path, name: str, seed: bytes, build, rng: random.Random, cach
         argv = ["validate", str(target)]
     else:
         cfg_path = case / "c.yaml"
-        cfg_path.write_text(yaml.safe_dump({"output_dir": str(out), "stages": build(target)}))
+        cfg_path.write_text(yaml.safe_dump({"output_dir": str(out), "max_memory": MAX_MEMORY, "stages": build(target)}))
         argv = ["run", str(cfg_path), "--cache-dir", str(cache)]
     err, outcome = io.StringIO(), None
     signal.alarm(20)
@@ -148,9 +159,10 @@ def run_case(work: Path, name: str, seed: bytes, build, rng: random.Random, cach
             code = main(argv)
     except Hang:
         outcome = "hang"
+        _log(work, name, ops, "ran over 20 s")
     except BaseException:
         outcome = "traceback"
-        (work / "tracebacks.txt").open("a").write(f"--- {name} {ops!r}\n{traceback.format_exc()}\n")
+        _log(work, name, ops, traceback.format_exc())
     finally:
         signal.alarm(0)
     if original is not None:
@@ -160,12 +172,15 @@ def run_case(work: Path, name: str, seed: bytes, build, rng: random.Random, cach
         left = [p for p in out.rglob("*")] if out.exists() else []
         if code == 0:
             outcome = "truncated-ok" if _cut_inside_line(seed, data, ops) and build is not None else "ok"
+            if outcome == "truncated-ok":
+                _log(work, name, ops, f"exit 0 on a cut inside a line; the file ends {data[-60:]!r}")
         elif left:
             outcome = "partial"
         elif lines and all(ln.startswith("cloudgrid: error:") for ln in lines):
             outcome = "error"
         else:
             outcome = "traceback"
+            _log(work, name, ops, f"exit {code}, stderr:\n{err.getvalue()}")
     shutil.rmtree(case, ignore_errors=True)
     return outcome
 
@@ -177,8 +192,11 @@ def main_fuzz() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=1000, help="mutated inputs per reader (default 1000)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--only", help="only these readers (substrings of their names, comma-separated)")
+    parser.add_argument("--only", help="only these readers (substrings of their names, comma-separated), in "
+                                       "this order")
+    parser.add_argument("--max-memory", default=MAX_MEMORY, help=f"the runs' max_memory (default {MAX_MEMORY})")
     args = parser.parse_args()
+    globals()["MAX_MEMORY"] = args.max_memory
     signal.signal(signal.SIGALRM, _alarm)
     work = Path(tempfile.mkdtemp(prefix="cloudgrid-fuzz-"))
     cache = work / "cache"
@@ -186,9 +204,10 @@ def main_fuzz() -> int:
     print(f"| reader | cases | {' | '.join(OUTCOMES)} | seconds |")
     print("|---|---:|" + "---:|" * (len(OUTCOMES) + 1))
     total = Counter()
-    for reader, (name, seed, build) in table.items():
-        if args.only and not any(o.strip().lower() in reader.lower() for o in args.only.split(",")):
-            continue
+    wanted = [o.strip().lower() for o in args.only.split(",")] if args.only else [""]
+    chosen = [r for w in wanted for r in table if w in r.lower()]
+    for reader in dict.fromkeys(chosen):
+        name, seed, build = table[reader]
         rng = random.Random(f"{args.seed}:{reader}")
         start = time.perf_counter()
         counts = Counter(run_case(work, name, seed, build, rng, cache) for _ in range(args.cases))

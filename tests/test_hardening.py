@@ -250,8 +250,18 @@ def test_truncated_last_line_of_an_orb_dump(tmp_path, dump):
     traj, mp = dump
     text = mp.read_text().rstrip("\n")
     mp.write_text(text[:-9])  # cut inside the last timestamp ("10"), no final newline
-    with pytest.raises(InputFileError, match=r"map_points.txt:200: the file ends without a newline inside a "
-                                             r"timestamp that matches no keyframe"):
+    with pytest.raises(InputFileError, match=r"map_points.txt:200: the file ends without a newline and its last "
+                                             r"number 10 has 0 decimals, the lines before 6: is it truncated\?"):
+        load_orbslam_dump(traj, mp)
+    mp.write_text(text[:text.rindex(" ") + 1] + "1009.5")  # a cut that gives a keyframe time: caught by its decimals
+    with pytest.raises(InputFileError, match=r"map_points.txt:200: .*last number 1009.5 has 1 decimals"):
+        load_orbslam_dump(traj, mp)
+    mp.write_text(text[:text.rindex("\n")] + "\n1.000000 2.000000 3.000000")  # no timestamp after the position
+    with pytest.raises(InputFileError, match=r"map_points.txt:200: the file ends without a newline after a map "
+                                             r"point's position"):
+        load_orbslam_dump(traj, mp)
+    mp.write_text(text.rsplit(" ", 1)[0] + " ")  # cut after a space
+    with pytest.raises(InputFileError, match=r"map_points.txt:200: .*it ends with a space"):
         load_orbslam_dump(traj, mp)
     mp.write_text(text)  # complete, only the final newline missing: fine
     assert load_orbslam_dump(traj, mp)[1]["culled_observations"] == 0

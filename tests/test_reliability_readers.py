@@ -160,3 +160,33 @@ def test_a_non_utf8_map_yaml_names_the_byte_and_line(tmp_path):
     with pytest.raises(InputFileError) as info:
         read_map_yaml(path)
     assert str(info.value) == f"{path}:2: not UTF-8 text (byte 0xe9): is it a map YAML?"
+
+
+# -- a cut inside the last line of a table without a count ------------------------------------------------
+
+
+def _cut_cases(tmp_path):
+    tum = "".join(f"{1000 + k:.6f} {k:.6f} 0.000000 1.000000 0 0 0.000000 1.000000\n" for k in range(5))
+    xyz = "".join(f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in POINTS)
+    obj = "".join(f"v {x:.5f} {y:.5f} {z:.5f}\n" for x, y, z in POINTS)
+    return {"t.txt": tum, "c.xyz": xyz, "c.obj": obj, "c.pcd": HEADER + ROWS}
+
+
+def _read(path):
+    from stages.io.trajectory import read_tum_trajectory
+
+    return read_tum_trajectory(path) if path.suffix == ".txt" else read_point_cloud(path)
+
+
+@pytest.mark.parametrize("name", ["t.txt", "c.xyz", "c.obj", "c.pcd"])
+def test_a_file_cut_inside_its_last_number_is_refused(tmp_path, name):
+    text = _cut_cases(tmp_path)[name]
+    path = tmp_path / name
+    lines = text.count("\n")
+    path.write_text(text[:-3])  # "1.000000" -> "1.0000", "0.123456" -> "0.1234"
+    with pytest.raises(InputFileError) as info:
+        _read(path)
+    assert info.value.line == lines and "is it truncated?" in info.value.message, info.value
+    path.write_text(text.rstrip("\n"))  # whole, only the final newline missing: read as it is
+    path.with_name("whole" + path.suffix).write_text(text)
+    assert np.array_equal(np.asarray(_read(path)[0]), np.asarray(_read(path.with_name("whole" + path.suffix))[0]))

@@ -37,13 +37,16 @@ def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, n
     line_numbers : (P,) int64
         The 1-based line of each point.
     """
-    values, counts, lines = read_ragged_table(path)
+    values, counts, lines = read_ragged_table(path, check_tail=True)
     if counts.size == 0:
         raise InputFileError(path, "no map points found (empty file?)")
     short = np.flatnonzero(counts < 3)
     if short.size:
         k = short[0]
         raise InputFileError(path, f"expected 'x y z t_1 ... t_k', found {counts[k]} numbers", int(lines[k]))
+    if counts[-1] == 3 and _ends_mid_line(path):
+        raise InputFileError(path, "the file ends without a newline after a map point's position, before its "
+                                   "keyframe timestamps: is it truncated?", int(lines[-1]))
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     xyz_index = starts[:, None] + np.arange(3)
     points = values[xyz_index]

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import InputFileError
 from ..memory import MemoryLimitError, check_memory
-from .text import parse_ragged
+from .text import parse_ragged, refuse_cut_tail
 
 #: the header keywords in the order the PCD specification gives them (COLUMNS: an old name of FIELDS)
 _ORDER = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
@@ -229,6 +229,8 @@ def _check_ascii(path: Path, header_bytes: int, header_lines: int, n: int, width
         k = int(bad[0])
         raise InputFileError(path, f"expected {width} values per point, found {row_counts[k]}",
                              header_lines + int(rows[k]))
+    if n:
+        refuse_cut_tail(body, path, header_lines + int(rows[-1]))
     offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
     columns = [int(offsets[names.index(axis)]) for axis in ("x", "y", "z")]
     xyz = values.reshape(n, width)[:, columns] if n else np.zeros((0, 3))

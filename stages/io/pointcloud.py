@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import InputFileError
 from .pcd import check_pcd, declared_points
-from .text import parse_ragged, read_bytes, read_ragged_table
+from .text import parse_ragged, read_bytes, read_ragged_table, refuse_cut_tail
 
 _OBJ_VERTEX = re.compile(rb"(?m)^[ \t]*v[ \t]+([^\n]*)")
 
@@ -76,6 +76,8 @@ def _check_ascii_rows(path: Path, header_bytes: int, header_lines: int, n: int, 
     if len(counts) < n:
         raise InputFileError(path, f"truncated: the header declares {n} vertices, found {len(counts)} rows",
                              header_lines + (int(rows[-1]) if len(rows) else 0))
+    if len(counts) == n:  # vertices only: the last row is a vertex
+        refuse_cut_tail(body, path, header_lines + int(rows[-1]))
     bad = np.flatnonzero(counts[:n] != width)
     if bad.size:
         k = int(bad[0])
@@ -91,7 +93,7 @@ def _check_ascii_rows(path: Path, header_bytes: int, header_lines: int, n: int, 
 
 def _check_xyz(path: Path) -> int:
     """Every row of an XYZ-like text cloud holds the same number (>= 3) of numbers; returns the row count."""
-    _, counts, lines = read_ragged_table(path)
+    _, counts, lines = read_ragged_table(path, check_tail=True)
     if counts.size == 0:
         raise InputFileError(path, "no points could be read (empty file)")
     width = int(counts[0])
@@ -138,6 +140,8 @@ def read_obj_vertices(path: str | Path) -> np.ndarray:
         return data.count(b"\n", 0, matches[k].start()) + 1
 
     payload = b"\n".join(m.group(1) for m in matches)
+    if matches[-1].end() == len(data):  # the file ends inside its last vertex line
+        refuse_cut_tail(payload, path, line_of(len(matches) - 1))
     try:
         values, counts, lines = parse_ragged(payload, path)
     except InputFileError as exc:  # the payload's line k is the k-th vertex line

@@ -17,7 +17,7 @@ _COMMENT = re.compile(rb"(?m)^[ \t]*#[^\n]*")
 
 
 def read_bytes(path: str | Path) -> bytes:
-    """Read a file's content; ``.gz`` files (or gzip data) are decompressed.
+    r"""Read a file's content; ``.gz`` files (or gzip data) are decompressed.
 
     Parameters
     ----------
@@ -33,6 +33,14 @@ def read_bytes(path: str | Path) -> bytes:
     ------
     InputFileError
         The file is missing, unreadable, or corrupt gzip data.
+
+    Examples
+    --------
+    >>> import gzip, tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "t.txt.gz"
+    >>> _ = path.write_bytes(gzip.compress(b"1 2\n"))
+    >>> read_bytes(path)
+    b'1 2\n'
     """
     path = Path(path)
     try:
@@ -49,8 +57,66 @@ def read_bytes(path: str | Path) -> bytes:
     return data
 
 
-def read_ragged_table(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a whitespace-separated numeric table whose lines may have different lengths.
+def _decimals(token: bytes) -> int | None:
+    """The digits after the decimal point of a plain decimal number (None: another form, e.g. ``1e5``)."""
+    body = token.lstrip(b"+-")
+    whole, _, fraction = body.partition(b".")
+    if not (whole + fraction).isdigit():
+        return None
+    return len(fraction)
+
+
+def truncated_tail(data: bytes) -> str | None:
+    r"""Why a numeric table that does not end with a newline looks cut inside its last line, or None.
+
+    A writer ends its lines with a newline and writes a column with one precision (``%.6f``). So a file
+    that ends without a newline is taken as cut when it ends with a space, or when its last number has
+    fewer decimals than the same column has in each of the (up to three) lines before it, all alike.
+
+    Parameters
+    ----------
+    data : bytes
+        The table's text.
+
+    Returns
+    -------
+    str or None
+        The reason, or None when the end looks whole.
+
+    Examples
+    --------
+    >>> rows = b"1.000000 0.500000\n2.000000 0.250000\n"
+    >>> truncated_tail(rows + b"3.000000 0.1250"), truncated_tail(rows + b"3.000000 0.125000")
+    ('its last number 0.1250 has 4 decimals, the lines before 6', None)
+    >>> truncated_tail(rows + b"3.000000 "), truncated_tail(rows), truncated_tail(b"1 2\n3 4")
+    ('it ends with a space', None, None)
+    """
+    if not data or data.endswith(b"\n"):
+        return None
+    if data[-1:] in (b" ", b"\t"):
+        return "it ends with a space"
+    lines = [ln.split() for ln in data[-8192:].split(b"\n")[-4:]]
+    lines = [ln for ln in lines[:-1] if ln and not ln[0].startswith(b"#")] + [lines[-1]]
+    last = lines[-1]
+    if not last:
+        return None
+    column, have = len(last) - 1, _decimals(last[-1])
+    before = {_decimals(ln[column]) for ln in lines[:-1] if len(ln) > column}
+    if have is None or len(before) != 1 or None in before or have >= min(before):
+        return None
+    return f"its last number {last[-1].decode()} has {have} decimals, the lines before {before.pop()}"
+
+
+def refuse_cut_tail(data: bytes, path: str | Path, line: int) -> None:
+    """Raise InputFileError at ``line`` if :func:`truncated_tail` finds the end of ``data`` cut."""
+    reason = truncated_tail(data)
+    if reason is not None:
+        raise InputFileError(path, f"the file ends without a newline and {reason}: is it truncated? (if the file "
+                                   "is complete, end it with a newline)", line)
+
+
+def read_ragged_table(path: str | Path, *, check_tail: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    r"""Read a whitespace-separated numeric table whose lines may have different lengths.
 
     Blank lines and lines starting with ``#`` are skipped.
 
@@ -58,6 +124,8 @@ def read_ragged_table(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndar
     ----------
     path : str or Path
         The text file (plain or gzip).
+    check_tail : bool
+        Refuse a file whose last line looks cut (:func:`truncated_tail`), naming that line.
 
     Returns
     -------
@@ -67,8 +135,21 @@ def read_ragged_table(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndar
         How many numbers each kept line holds; ``values`` splits at ``cumsum(counts)``.
     line_numbers : (L,) int64
         The 1-based line number in the file of each kept line.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "t.txt"
+    >>> _ = path.write_text("1 2 3\n\n4 5\n")
+    >>> values, counts, lines = read_ragged_table(path)
+    >>> values.tolist(), counts.tolist(), lines.tolist()
+    ([1.0, 2.0, 3.0, 4.0, 5.0], [3, 2], [1, 3])
     """
-    return parse_ragged(read_bytes(path), path)
+    data = read_bytes(path)
+    table = parse_ragged(data, path)
+    if check_tail and table[2].size:
+        refuse_cut_tail(data, path, int(table[2][-1]))
+    return table
 
 
 def parse_ragged(data: bytes, path: str | Path = "<bytes>") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -121,7 +202,7 @@ def parse_ragged(data: bytes, path: str | Path = "<bytes>") -> tuple[np.ndarray,
 
 
 def read_fixed_table(path: str | Path, n_columns: int | tuple[int, ...], what: str) -> tuple[np.ndarray, np.ndarray]:
-    """Read a numeric table with a fixed number of columns.
+    r"""Read a numeric table with a fixed number of columns.
 
     Parameters
     ----------
@@ -142,9 +223,26 @@ def read_fixed_table(path: str | Path, n_columns: int | tuple[int, ...], what: s
     Raises
     ------
     InputFileError
-        An empty table, a line of another width, or a non-finite value (NaN, inf), naming the line.
+        An empty table, a line of another width, a non-finite value (NaN, inf), or a last line that looks
+        cut (:func:`truncated_tail`), naming the line.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "t.txt"
+    >>> _ = path.write_text("# t x\n0.0 1.5\n0.5 2.5\n")
+    >>> rows, lines = read_fixed_table(path, 2, "a sample")
+    >>> rows.tolist(), lines.tolist()
+    ([[0.0, 1.5], [0.5, 2.5]], [2, 3])
+    >>> _ = path.write_text("0.0 1.5\n0.5\n")
+    >>> try:
+    ...     read_fixed_table(path, 2, "a sample")
+    ... except InputFileError as exc:
+    ...     print(exc.line, exc.message)
+    2 expected 2 columns for a sample, found 1
     """
-    values, counts, lines = read_ragged_table(path)
+    data = read_bytes(path)
+    values, counts, lines = parse_ragged(data, path)
     if counts.size == 0:
         raise InputFileError(path, f"no {what} rows found (empty file?)")
     accepted = (n_columns,) if isinstance(n_columns, int) else tuple(n_columns)
@@ -158,4 +256,5 @@ def read_fixed_table(path: str | Path, n_columns: int | tuple[int, ...], what: s
     if not finite.all():
         k = int(np.flatnonzero(~finite)[0])
         raise InputFileError(path, f"non-finite value (NaN or inf) in {what}", int(lines[k]))
+    refuse_cut_tail(data, path, int(lines[-1]))
     return rows, lines
