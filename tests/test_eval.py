@@ -228,6 +228,16 @@ def test_umeyama_recovers_a_known_3d_similarity() -> None:
         umeyama(np.outer(np.arange(5.0), [1, 2, 3]), np.outer(np.arange(5.0), [1, 2, 3]))
 
 
+def test_umeyama_needs_only_three_points_in_3d_not_on_one_line() -> None:
+    # align_to_trajectory promises 3 matched frames are enough: 3 points not on one line fix R, s and t
+    src = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    rot = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # a quarter turn about z
+    s, r, t = umeyama(src, 3.0 * src @ rot.T + [1.0, 2.0, 3.0])
+    assert s == pytest.approx(3.0) and np.allclose(r, rot) and np.allclose(t, [1, 2, 3])
+    with pytest.raises(ValueError, match="at least 3 matched points"):
+        umeyama(src[:2], src[:2])
+
+
 @pytest.mark.parametrize("angle,tx,ty", [(23.0, 1.3, -0.7), (-135.0, -4.0, 2.5)])
 def test_image_alignment_recovers_a_rotation_and_translation(angle: float, tx: float, ty: float) -> None:
     # beyond ±90° too: OpenCV's Euclidean ECC alone cannot (it recovers its angle with asin)

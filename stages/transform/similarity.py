@@ -19,7 +19,7 @@ def umeyama(source: np.ndarray, target: np.ndarray, *, with_scale: bool = True
     Parameters
     ----------
     source, target : (N, D) float
-        Matched points (N ≥ D + 1, not all on one line), e.g. estimated and ground-truth positions.
+        Matched points (N ≥ D, not all on one line: three suffice in 3D), e.g. estimated and ground-truth positions.
     with_scale : bool
         Estimate the scale ``s`` (monocular SLAM); ``False`` fixes ``s = 1`` (a rigid transform).
 
@@ -43,8 +43,8 @@ def umeyama(source: np.ndarray, target: np.ndarray, *, with_scale: bool = True
     if src.ndim != 2 or src.shape != dst.shape:
         raise ValueError(f"source and target must be matched (N, D) arrays (got {src.shape} and {dst.shape})")
     n, dim = src.shape
-    if n < dim + 1:
-        raise ValueError(f"a {dim}D similarity needs at least {dim + 1} matched points (got {n})")
+    if n < dim:  # D points not on one line fix a D-dimensional similarity; the rank test below checks the line
+        raise ValueError(f"a {dim}D similarity needs at least {dim} matched points (got {n})")
     mu_src, mu_dst = src.mean(axis=0), dst.mean(axis=0)
     x, y = src - mu_src, dst - mu_dst
     var_src = float((x * x).sum() / n)
@@ -92,7 +92,8 @@ def apply_similarity(cloud: PointMap, scale: float, rotation: np.ndarray, transl
     """
     return cloud.replace(points=scale * cloud.points @ rotation.T + translation,
                          frame_position=scale * cloud.frame_position @ rotation.T + translation,
-                         frame_rotation=np.einsum("ij,njk->nik", rotation, cloud.frame_rotation))
+                         frame_rotation=np.einsum("ij,njk->nik", rotation, cloud.frame_rotation),
+                         scale=None if cloud.scale is None else cloud.scale / scale)  # metres per (new) unit
 
 
 def read_ground_truth(path: str, fmt: str = "auto", times_path: str | None = None
