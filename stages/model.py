@@ -55,6 +55,8 @@ class PointMap:
         z-up ground frame, or the source's own up axis (ORB-SLAM: ``"-y"``) before.
     units : str
         ``"m"`` for metric data, ``"slam"`` for an arbitrary monocular scale.
+    scale : float or None
+        Metres per unit of a ``"slam"`` map when known, else None (``observation_range.metres_per_unit``).
     """
 
     frame_time: np.ndarray
@@ -66,6 +68,7 @@ class PointMap:
     obs_point: np.ndarray
     up: str = "+z"
     units: str = "m"
+    scale: float | None = None
 
     def __post_init__(self) -> None:
         n_frames = len(self.frame_time)
@@ -160,8 +163,9 @@ class GridGeometry:
     yaw : float
         Rotation of the lattice about ``(origin_x, origin_y)``, radians counter-clockwise: a map_server
         YAML's ``origin[2]``, kept as metadata as Nav2 keeps it. The methods below work in the
-        lattice's own (unrotated) frame; ``eval.compare`` applies the yaw. 0 for every grid cloudgrid
-        builds.
+        lattice's own (unrotated) frame; ``eval.compare`` applies the yaw. 0 on every grid cloudgrid builds.
+    metres_per_unit : float or None
+        The metric scale carried from the cloud (None: unknown, or read from disk); not compared.
     """
 
     origin_x: float
@@ -170,6 +174,7 @@ class GridGeometry:
     width: int
     height: int
     yaw: float = 0.0
+    metres_per_unit: float | None = field(default=None, compare=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -196,9 +201,8 @@ class GridGeometry:
 
     def cell_centres(self, cells: np.ndarray) -> np.ndarray:
         """Map coordinates of the centres of cells ``(ix, iy)``."""
-        return np.stack(
-            [self.origin_x + (cells[:, 0] + 0.5) * self.resolution,
-             self.origin_y + (cells[:, 1] + 0.5) * self.resolution], axis=1)
+        return np.stack([self.origin_x + (cells[:, 0] + 0.5) * self.resolution,
+                         self.origin_y + (cells[:, 1] + 0.5) * self.resolution], axis=1)
 
 
 @dataclass(frozen=True)
@@ -296,8 +300,7 @@ class LaserScans:
         Angle between neighbouring beams, radians (positive: counter-clockwise).
     range_min, range_max : float
         The sensor's valid range, metres; finite ranges lie in ``[range_min, range_max]``.
-    units : str
-        ``"m"``.
+    units : {"m"}
     """
 
     scan_time: np.ndarray
@@ -362,8 +365,7 @@ class DepthFrames:
         Pinhole intrinsics of the depth camera, pixels (column ``u`` = ``fx * x / z + cx``).
     up : str
         ``"+z"``: the map frame is z up.
-    units : str
-        ``"m"``.
+    units : {"m"}
     """
 
     frame_time: np.ndarray

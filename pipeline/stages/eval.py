@@ -64,19 +64,30 @@ class NavigabilityParams(StageParams):
     spacing: float = param(5.0, unit="units", gt=0, description="distance between waypoints along the trajectory")
     unknown_is_obstacle: bool = param(True, description="inflate unknown cells too (false: plan through them)")
     max_detour: float = param(1.5, ge=1, description="a path longer than this × the driven stretch is blocked")
+    length_units: Literal["map", "m"] = param(
+        "map", description="units of robot_radius and spacing: map (the map's own units: SLAM units for a "
+                           "monocular map) or m (metres, converted with the map's metric scale; an error when "
+                           "it is unknown)")
     image: OutputPath = param("navigability.png", description="PNG of the planned paths, relative to output_dir")
     metrics: OutputPath = param("navigability.json", description="JSON of the result, relative to output_dir")
 
 
-@stage("eval.navigability", version=1, params=NavigabilityParams, inputs=("ternary",), outputs=("files",),
+@stage("eval.navigability", version=2, params=NavigabilityParams, inputs=("ternary",), outputs=("files",),
        sink=True, description="Plan paths (skimage MCP) between trajectory waypoints around obstacles inflated "
                               "by the robot radius; the traversable fraction of the trajectory + PNG")
 def run_navigability(inputs: dict, params: NavigabilityParams) -> dict:
     from stages.eval.navigability import navigability, write_navigability
+    from stages.transform.observation_range import lengths_in_map_units
 
     ternary: TernaryGrid = inputs["ternary"]
-    settings = {"robot_radius": params.robot_radius, "spacing": params.spacing,
-                "unknown_is_obstacle": params.unknown_is_obstacle, "max_detour": params.max_detour}
+    scale = ternary.geometry.metres_per_unit
+    lengths = lengths_in_map_units({"robot_radius": params.robot_radius, "spacing": params.spacing},
+                                   units=params.length_units, metres_per_unit=scale,
+                                   context=": give load.orbslam its 'scale', or align the cloud to metric poses "
+                                           "with transform.align_trajectory")
+    settings = {**lengths, "unknown_is_obstacle": params.unknown_is_obstacle, "max_detour": params.max_detour}
     result = navigability(ternary.cells, ternary.geometry, ternary.frame_xy, **settings)
     image_path, metrics_path = write_navigability(ternary, result, params.image, params.metrics, **settings)
-    return {"files": FileSet({"image": str(image_path), "metrics": str(metrics_path)}), "report": result.report}
+    report = {**result.report, "robot_radius": round(lengths["robot_radius"], 6),
+              "metres_per_unit": "unknown" if scale is None else round(scale, 6)}
+    return {"files": FileSet({"image": str(image_path), "metrics": str(metrics_path)}), "report": report}

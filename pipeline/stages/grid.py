@@ -4,6 +4,7 @@ points with the log-odds inverse range sensor model (``grid.logodds``). The algo
 
 from __future__ import annotations
 
+import dataclasses
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -14,6 +15,7 @@ from pipeline.progress import progress_callback
 from pipeline.registry import stage
 from stages.grid.geometry import LOGODDS_MAX_CELLS, fixed_geometry
 from stages.model import GridGeometry, LaserScans, PointMap, ProbabilityGrid
+from stages.transform.observation_range import metres_per_unit
 
 # the kernels (numba) are imported inside the run wrappers: listing or validating stages loads none of them
 
@@ -101,6 +103,7 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
         if geometry.width * geometry.height > params.max_cells:
             raise ValueError(f"automatic extent gives {geometry.width}x{geometry.height} cells; "
                              "raise 'resolution' or use a fixed extent")
+    geometry = dataclasses.replace(geometry, metres_per_unit=metres_per_unit(cloud))  # the scale travels on
     with progress_callback() as progress:
         if params.free_space == "band":
             z_lo, z_hi, band_report = _band(cloud, params)
@@ -213,6 +216,7 @@ def run_logodds(inputs: dict, params: LogOddsParams) -> dict:
 
     which, source, frame_xy = _logodds_source(inputs, params)
     geometry = _logodds_grid(source, params)
+    geometry = dataclasses.replace(geometry, metres_per_unit=1.0 if which == "scans" else metres_per_unit(source))
     model = {"l_occ": params.l_occ, "l_free": params.l_free, "l0": params.l0, "alpha": params.alpha,
              "z_max": params.z_max, "clear_range": params.clear_range, "l_min": params.l_min, "l_max": params.l_max}
     band_report: dict = {}

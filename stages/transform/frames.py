@@ -77,7 +77,8 @@ def to_ground_frame(cloud: PointMap, *, up: str | None = None, scale: float = 1.
     basis = up_axis_basis(up or cloud.up) * scale
     rot = basis / scale
     return cloud.replace(points=cloud.points @ basis.T, frame_position=cloud.frame_position @ basis.T,
-                         frame_rotation=np.einsum("ij,njk->nik", rot, cloud.frame_rotation), up="+z")
+                         frame_rotation=np.einsum("ij,njk->nik", rot, cloud.frame_rotation), up="+z",
+                         scale=None if cloud.scale is None else cloud.scale / scale)  # metres per (new) unit
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
