@@ -119,3 +119,23 @@ def test_navigability_in_metres_uses_the_scale_that_travelled(dump, tmp_path) ->
     with pytest.raises(StageError, match="eval.navigability.*metric scale is unknown.*'scale'"):
         pipeline.run(_config(kf, pts, tmp_path / "b", {}, {"robot_radius": 0.3, "length_units": "m"}),
                      cache_dir=tmp_path / "cache")
+
+
+def test_band_heights_and_slope_lengths_in_metres_are_converted() -> None:
+    from pipeline.stages.classify import HeightParams, SlopeParams, run_height, run_slope
+    from stages.model import GROUND, IGNORED, OBSTACLE
+
+    z = np.array([0.01, 0.02, 0.10, 0.12, 0.30])  # SLAM units; 10 m each: 0.1, 0.2, 1.0, 1.2, 3.0 m
+    cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.c_[np.arange(5.0), np.zeros(5), z],
+                     np.zeros(5, np.uint8), np.zeros(5, np.int32), np.arange(5, dtype=np.int32), units="slam",
+                     scale=10.0)
+    metres = HeightParams(min_obstacle_height=0.15, max_obstacle_height=1.1, length_units="m")
+    classes = run_height({"cloud": cloud}, metres)["cloud"].point_class
+    assert classes.tolist() == [GROUND, OBSTACLE, OBSTACLE, IGNORED, IGNORED]
+    units = run_height({"cloud": cloud}, HeightParams(min_obstacle_height=0.015, max_obstacle_height=0.11))
+    assert np.array_equal(units["cloud"].point_class, classes)
+    with pytest.raises(ValueError, match="'min_obstacle_height', 'max_obstacle_height', 'floor_height' given in "
+                                         "metres.*'scale'"):
+        run_height({"cloud": cloud.replace(scale=None)}, metres)
+    with pytest.raises(ValueError, match="'radius', 'ground_tolerance', 'floor_height' given in metres"):
+        run_slope({"cloud": cloud.replace(scale=None)}, SlopeParams(length_units="m"))

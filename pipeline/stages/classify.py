@@ -11,6 +11,17 @@ from pipeline.registry import stage
 from stages.classify.height import class_counts, height_band_classes, point_heights
 from stages.classify.slope import mean_slope_angles, per_frame_slope_angles, slope_angles, slope_classes
 from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
+from stages.transform.observation_range import lengths_in_map_units, metres_per_unit
+
+#: the units of a stage's lengths (issue 10: a monocular map's metres need its scale)
+LENGTH_UNITS_HELP = ("units of {}: map (the cloud's own units: SLAM units for a monocular map) or m (metres, "
+                     "converted with the cloud's metric scale; an error when it is unknown)")
+_NO_SCALE = (": give load.orbslam its 'scale', or align the cloud to metric poses with "
+             "transform.align_trajectory")
+
+
+def _in_map_units(cloud: PointMap, units: str, **lengths: float | None) -> dict:
+    return lengths_in_map_units(lengths, units=units, metres_per_unit=metres_per_unit(cloud), context=_NO_SCALE)
 
 
 def _need_ground_frame(cloud: PointMap) -> None:
@@ -33,6 +44,8 @@ class HeightParams(HeightBandParams):
     floor_height: float | None = param(None, unit="units", allow_inf_nan=False,
                                        description="map z of the floor (default 0: the floor as "
                                                    "transform.align_floor leaves it)")
+    length_units: Literal["map", "m"] = param(
+        "map", description=LENGTH_UNITS_HELP.format("min/max_obstacle_height and floor_height"))
 
 
 @stage("classify.height", version=1, params=HeightParams, inputs=("cloud",), outputs=("cloud",),
@@ -40,12 +53,13 @@ class HeightParams(HeightBandParams):
 def run_height(inputs: dict, params: HeightParams) -> dict:
     cloud: PointMap = inputs["cloud"]
     _need_ground_frame(cloud)
+    band = _in_map_units(cloud, params.length_units, min_obstacle_height=params.min_obstacle_height,
+                         max_obstacle_height=params.max_obstacle_height, floor_height=params.floor_height)
     heights = point_heights(cloud, params.height_reference)
-    if params.floor_height is not None:
-        heights = heights - params.floor_height
-    classes = height_band_classes(heights,
-                                  min_obstacle_height=params.min_obstacle_height,
-                                  max_obstacle_height=params.max_obstacle_height)
+    if band["floor_height"] is not None:
+        heights = heights - band["floor_height"]
+    classes = height_band_classes(heights, min_obstacle_height=band["min_obstacle_height"],
+                                  max_obstacle_height=band["max_obstacle_height"])
     # a point another stage already ignored stays ignored
     classes[cloud.point_class == IGNORED] = IGNORED
     return {"cloud": cloud.replace(point_class=classes), "report": class_counts(classes)}
@@ -65,6 +79,8 @@ class SlopeParams(StageParams):
     floor_height: float = param(0.0, unit="units", allow_inf_nan=False,
                                 description="map z of the floor for ground_tolerance (0: as transform.align_floor "
                                             "leaves it)")
+    length_units: Literal["map", "m"] = param(
+        "map", description=LENGTH_UNITS_HELP.format("radius, ground_tolerance and floor_height"))
 
 
 @stage("classify.slope", version=2, params=SlopeParams, inputs=("cloud",), outputs=("cloud",),
@@ -72,7 +88,9 @@ class SlopeParams(StageParams):
 def run_slope(inputs: dict, params: SlopeParams) -> dict:
     cloud: PointMap = inputs["cloud"]
     _need_ground_frame(cloud)
-    radius = params.radius if params.search == "hybrid" else None
+    lengths = _in_map_units(cloud, params.length_units, radius=params.radius,
+                            ground_tolerance=params.ground_tolerance, floor_height=params.floor_height)
+    radius = lengths["radius"] if params.search == "hybrid" else None
     if params.scope == "map":
         theta = slope_angles(cloud.points, radius=radius, max_nn=params.max_nn)
     else:
@@ -80,7 +98,8 @@ def run_slope(inputs: dict, params: SlopeParams) -> dict:
             theta_sum, votes = per_frame_slope_angles(cloud, radius=radius, max_nn=params.max_nn, progress=progress)
         theta = mean_slope_angles(theta_sum, votes)
     classes = slope_classes(theta, cloud.point_class, normal_thresh_deg=params.normal_thresh_deg,
-                            heights=cloud.points[:, 2] - params.floor_height, ground_tolerance=params.ground_tolerance)
+                            heights=cloud.points[:, 2] - lengths["floor_height"],
+                            ground_tolerance=lengths["ground_tolerance"])
     report = class_counts(classes)
     report["to_ground"] = int(((classes == GROUND) & (cloud.point_class == OBSTACLE)).sum())
     if params.ground_tolerance is not None:
