@@ -9,7 +9,10 @@ small pipeline on it. Outcomes:
 
 - ``ok``: exit 0 and a complete set of outputs;
 - ``error``: non-zero exit, every stderr line a ``cloudgrid: error:`` line, no file left in the output folder;
-- ``traceback``: an exception escaped the CLI (a bug);
+- ``noise``: an ``error`` whose process stderr (file descriptor 2, where native libraries such as OpenCV
+  and Open3D write) also holds other lines (a bug: the error is not one line);
+- ``traceback``: an exception escaped the CLI, or stderr holds lines other than ``cloudgrid: error:``
+  lines (a bug);
 - ``hang``: the case ran over 20 s (a bug);
 - ``partial``: a failed run left files in its output folder (a bug);
 - ``truncated-ok``: exit 0 on a file cut inside a line (a bug: a cut at a line boundary of a format without
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
 import random
 import shutil
 import signal
@@ -132,9 +136,10 @@ def _ops(rng: random.Random) -> list:
 
 
 def _cut_inside_line(seed: bytes, data: bytes, ops: list) -> bool:
-    """A single truncation that cut a line (the kept part does not end at a line boundary)."""
+    """A single truncation that cut a line (the kept part does not end at a line boundary: a cut just
+    before a newline keeps whole lines, a shorter file)."""
     return len(ops) == 1 and ops[0][0] == "truncate" and len(data) < len(seed) and not data.endswith(b"\n") \
-        and data != seed.rstrip(b"\n")
+        and seed[len(data):len(data) + 1] != b"\n"
 
 
 def run_case(work: Path, name: str, seed: bytes, build, rng: random.Random, cache: Path) -> str:
@@ -152,6 +157,8 @@ def run_case(work: Path, name: str, seed: bytes, build, rng: random.Random, cach
         cfg_path.write_text(yaml.safe_dump({"output_dir": str(out), "max_memory": MAX_MEMORY, "stages": build(target)}))
         argv = ["run", str(cfg_path), "--cache-dir", str(cache)]
     err, outcome = io.StringIO(), None
+    native, saved_fd = tempfile.TemporaryFile(), os.dup(2)  # what native libraries write to fd 2
+    os.dup2(native.fileno(), 2)
     signal.alarm(20)
     try:
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
@@ -165,6 +172,11 @@ def run_case(work: Path, name: str, seed: bytes, build, rng: random.Random, cach
         _log(work, name, ops, traceback.format_exc())
     finally:
         signal.alarm(0)
+        os.dup2(saved_fd, 2)
+        os.close(saved_fd)
+        native.seek(0)
+        native_text = native.read().decode(errors="replace")
+        native.close()
     if original is not None:
         target.write_bytes(original)
     if outcome is None:
@@ -177,7 +189,9 @@ def run_case(work: Path, name: str, seed: bytes, build, rng: random.Random, cach
         elif left:
             outcome = "partial"
         elif lines and all(ln.startswith("cloudgrid: error:") for ln in lines):
-            outcome = "error"
+            outcome = "error" if not native_text.strip() else "noise"
+            if outcome == "noise":
+                _log(work, name, ops, f"exit {code}, native stderr:\n{native_text[:2000]}")
         else:
             outcome = "traceback"
             _log(work, name, ops, f"exit {code}, stderr:\n{err.getvalue()}")
@@ -185,7 +199,7 @@ def run_case(work: Path, name: str, seed: bytes, build, rng: random.Random, cach
     return outcome
 
 
-OUTCOMES = ("ok", "error", "traceback", "hang", "partial", "truncated-ok")
+OUTCOMES = ("ok", "error", "noise", "traceback", "hang", "partial", "truncated-ok")
 
 
 def main_fuzz() -> int:
@@ -215,7 +229,7 @@ def main_fuzz() -> int:
         print(f"| {reader} | {args.cases} | " + " | ".join(str(counts[o]) for o in OUTCOMES)
               + f" | {time.perf_counter() - start:.0f} |", flush=True)
     print(f"\ntotal: {dict(total)}; tracebacks (if any) in {work / 'tracebacks.txt'}")
-    return 0 if all(total[o] == 0 for o in ("traceback", "hang", "partial", "truncated-ok")) else 1
+    return 0 if all(total[o] == 0 for o in ("noise", "traceback", "hang", "partial", "truncated-ok")) else 1
 
 
 if __name__ == "__main__":

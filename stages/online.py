@@ -297,6 +297,17 @@ def replay(cloud: PointMap, mapper: IncrementalMapper) -> Iterator[Update]:
     ------
     Update
         What each ``integrate`` did.
+
+    Examples
+    --------
+    >>> from stages.model import OBSTACLE
+    >>> eye = np.repeat(np.eye(3)[None], 2, axis=0)
+    >>> cloud = PointMap(np.array([0.0, 1.0]), np.array([[0.0, 0, 0], [1, 0, 0]]), eye,
+    ...                  np.array([[2.0, 0.0, 0.0]]), np.array([OBSTACLE], np.uint8), np.array([0, 1]),
+    ...                  np.array([0, 0]), up="z")
+    >>> mapper = IncrementalMapper(resolution=0.5, padding=0.5)
+    >>> [u.index for u in replay(cloud, mapper)], int(mapper.counters().occupied.max())
+    ([0, 1], 2)
     """
     order = np.argsort(cloud.frame_time, kind="stable")
     indptr = cloud.frame_indptr()

@@ -190,3 +190,18 @@ def test_a_file_cut_inside_its_last_number_is_refused(tmp_path, name):
     path.write_text(text.rstrip("\n"))  # whole, only the final newline missing: read as it is
     path.with_name("whole" + path.suffix).write_text(text)
     assert np.array_equal(np.asarray(_read(path)[0]), np.asarray(_read(path.with_name("whole" + path.suffix))[0]))
+
+
+def test_a_truncated_map_pgm_gets_one_line_on_the_process_stderr(tmp_path, capfd):
+    # OpenCV logs "[ERROR:0@...] imread_ ... Unexpected end of input stream" to file descriptor 2 itself
+    (tmp_path / "m.pgm").write_bytes(b"P5\n20 10\n255\n" + bytes(50))  # 50 of 200 pixels
+    (tmp_path / "m.yaml").write_text("image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n"
+                                     "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    config = tmp_path / "c.yaml"
+    config.write_text(f"output_dir: {tmp_path / 'out'}\nstages:\n  - stage: load.map\n    params: {{path: "
+                      f"{tmp_path / 'm.yaml'}}}\n  - stage: export.map_server\n")
+    capfd.readouterr()
+    assert main(["run", str(config), "--no-cache"]) == 1
+    err = capfd.readouterr().err
+    assert err.splitlines() == [f"cloudgrid: error: stage 'load.map': {tmp_path / 'm.pgm'}: cannot decode the map "
+                                "image (not a PGM/PNG/... OpenCV reads)"], err

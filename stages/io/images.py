@@ -11,6 +11,39 @@ from ..errors import InputFileError
 from .text import read_bytes, read_ragged_table
 
 
+def imread_quiet(path: str | Path, flags: int) -> np.ndarray | None:
+    r"""``cv2.imread`` with OpenCV's own logging silenced: a damaged image gives None, and no
+    ``[ERROR:0@...] imread_`` lines on the process's stderr beside the one-line error.
+
+    Parameters
+    ----------
+    path : str or Path
+        The image.
+    flags : int
+        ``cv2.IMREAD_*`` flags.
+
+    Returns
+    -------
+    ndarray or None
+        The image, or None when OpenCV cannot read it.
+
+    Examples
+    --------
+    >>> import cv2, tempfile; path = Path(tempfile.mkdtemp()) / "cut.pgm"
+    >>> _ = path.write_bytes(b"P5\n20 10\n255\n\0")  # 1 of 200 pixels
+    >>> imread_quiet(path, cv2.IMREAD_UNCHANGED) is None
+    True
+    """
+    import cv2
+
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        return cv2.imread(str(path), flags)
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+
+
 def read_depth_image(path: str | Path, shape: tuple[int, int] | None = None) -> np.ndarray:
     """Read a single-channel depth image with OpenCV.
 
@@ -31,10 +64,18 @@ def read_depth_image(path: str | Path, shape: tuple[int, int] | None = None) -> 
     InputFileError
         Naming the file when it cannot be decoded, is not single-channel 16-bit or float, or its size
         differs from ``shape``.
+
+    Examples
+    --------
+    >>> import cv2, tempfile; path = Path(tempfile.mkdtemp()) / "depth.png"
+    >>> _ = cv2.imwrite(str(path), np.array([[0, 1000], [2500, 65535]], np.uint16))
+    >>> depth = read_depth_image(path, shape=(2, 2))
+    >>> depth.dtype, depth.tolist()
+    (dtype('uint16'), [[0, 1000], [2500, 65535]])
     """
     import cv2
 
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = imread_quiet(path, cv2.IMREAD_UNCHANGED)
     if image is None:
         raise InputFileError(path, "cannot read the depth image (missing, not an image, or corrupt)")
     if image.ndim != 2:
@@ -63,17 +104,24 @@ def read_gray(path: str | Path) -> np.ndarray:
     -------
     (H, W) uint8
         The grey image.
+
+    Examples
+    --------
+    >>> import cv2, tempfile; path = Path(tempfile.mkdtemp()) / "rgb.png"
+    >>> _ = cv2.imwrite(str(path), np.full((2, 3, 3), (255, 0, 0), np.uint8))  # pure blue (BGR)
+    >>> read_gray(path).tolist()  # 0.114 * 255
+    [[29, 29, 29], [29, 29, 29]]
     """
     import cv2
 
-    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    image = imread_quiet(path, cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise InputFileError(path, "cannot read the colour image (missing, not an image, or corrupt)")
     return image
 
 
 def read_intrinsics(path: str | Path) -> tuple[float, float, float, float]:
-    """Read pinhole intrinsics from an Open3D camera JSON, a 3×3 camera matrix as text, or ``fx fy cx cy``.
+    r"""Read pinhole intrinsics from an Open3D camera JSON, a 3×3 camera matrix as text, or ``fx fy cx cy``.
 
     Parameters
     ----------
@@ -85,6 +133,13 @@ def read_intrinsics(path: str | Path) -> tuple[float, float, float, float]:
     -------
     fx, fy, cx, cy : float
         Focal lengths and principal point, pixels.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "camera-intrinsics.txt"
+    >>> _ = path.write_text("585 0 320\n0 586 240\n0 0 1\n")
+    >>> read_intrinsics(path)
+    (585.0, 586.0, 320.0, 240.0)
     """
     path = Path(path)
     if path.suffix.lower() == ".json":

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import InputFileError
 from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
+from .images import imread_quiet
 
 #: grey levels (0-255) at or below which a pixel is occupied, at or above which it is free
 OCCUPIED_MAX, FREE_MIN = 191, 235
@@ -94,6 +95,14 @@ def read_map_image(path: str | Path, *, occupied_max: int = OCCUPIED_MAX, free_m
     ------
     InputFileError
         A file that is not a picture OpenCV reads, or an unsupported sample type.
+
+    Examples
+    --------
+    >>> import cv2, tempfile; path = Path(tempfile.mkdtemp()) / "map.png"
+    >>> _ = cv2.imwrite(str(path), np.array([[0, 255, 210], [255, 255, 255]], np.uint8))
+    >>> grid = read_map_image(path, resolution=0.5)
+    >>> grid.cells.tolist(), grid.geometry.resolution  # row 0: the bottom of the picture
+    ([[0, 0, 0], [100, 0, -1]], 0.5)
     """
     if resolution is not None and not resolution > 0:
         raise ValueError(f"resolution must be > 0 (got {resolution})")
@@ -102,7 +111,7 @@ def read_map_image(path: str | Path, *, occupied_max: int = OCCUPIED_MAX, free_m
         raise InputFileError(path, "no such map image")
     import cv2
 
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = imread_quiet(path, cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
         raise InputFileError(path, "cannot read the map image (not a PNG, JPG, PGM or other picture OpenCV reads)")
     try:

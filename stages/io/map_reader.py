@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import InputFileError
 from ..model import GridGeometry, TernaryGrid
+from .images import imread_quiet
 from .map_pixels import NAV2_VERSIONS, check_nav2_version, map_server_occupancy, occupancy_classes
 from .map_yaml import MAP_MODES, read_map_yaml
 
@@ -35,6 +36,12 @@ def expand_home(path: str | Path) -> Path:
     -------
     Path
         ``path`` with ``~/`` replaced by ``$HOME/`` (unchanged without the prefix or without ``HOME``).
+
+    Examples
+    --------
+    >>> import os
+    >>> str(expand_home("~/maps/room.yaml")) == os.environ["HOME"] + "/maps/room.yaml", str(expand_home("a/~/b"))
+    (True, 'a/~/b')
     """
     text = os.fspath(path)
     home = os.environ.get("HOME", "")
@@ -51,7 +58,7 @@ def _read_values(yaml_path: str | Path, meta: dict, nav2: str) -> np.ndarray:
     if not image_path.is_file():
         raise InputFileError(yaml_path, f"image {image_path.name!r} not found "
                                         f"(looked for {os.path.abspath(image_path)})")
-    image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
+    image = imread_quiet(image_path, cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
         raise InputFileError(image_path, "cannot decode the map image (not a PGM/PNG/... OpenCV reads)")
     try:
@@ -63,7 +70,7 @@ def _read_values(yaml_path: str | Path, meta: dict, nav2: str) -> np.ndarray:
 
 
 def read_map_server(yaml_path: str | Path, *, frame_xy: np.ndarray | None = None, nav2: str = "jazzy") -> TernaryGrid:
-    """Read a map_server YAML + image into a ternary map, as Nav2 loads it.
+    r"""Read a map_server YAML + image into a ternary map, as Nav2 loads it.
 
     The YAML follows ``loadMapYaml`` (:func:`read_map_yaml`; a leading ``~/`` is expanded with
     ``$HOME``), the pixels ``loadMapFromFile`` of the chosen Nav2 version
@@ -91,6 +98,16 @@ def read_map_server(yaml_path: str | Path, *, frame_xy: np.ndarray | None = None
     ------
     InputFileError
         Naming the YAML (or the image) and what is wrong: a missing key, a missing or undecodable image.
+
+    Examples
+    --------
+    >>> import tempfile; folder = Path(tempfile.mkdtemp())
+    >>> _ = (folder / "m.pgm").write_bytes(b"P5\n3 2\n255\n" + bytes([0, 254, 205, 254, 254, 254]))
+    >>> _ = (folder / "m.yaml").write_text("image: m.pgm\nresolution: 0.5\norigin: [-1.0, 2.0, 0.0]\n"
+    ...                                    "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    >>> grid = read_map_server(folder / "m.yaml")
+    >>> grid.cells.tolist(), (grid.geometry.origin_x, grid.geometry.origin_y, grid.geometry.resolution)  # row 0: bottom
+    ([[0, 0, 0], [100, 0, -1]], (-1.0, 2.0, 0.5))
     """
     check_nav2_version(nav2)
     yaml_path = expand_home(yaml_path)
@@ -119,6 +136,11 @@ def map_trajectory_path(yaml_path: str | Path) -> Path:
     -------
     Path
         ``yaml_path`` with the suffix ``.npz``: ``out/room.yaml`` → ``out/room.npz``.
+
+    Examples
+    --------
+    >>> str(map_trajectory_path("out/room.yaml"))
+    'out/room.npz'
     """
     return Path(yaml_path).with_suffix(".npz")
 
@@ -141,6 +163,13 @@ def read_map_trajectory(yaml_path: str | Path) -> np.ndarray | None:
     ------
     InputFileError
         Naming the NPZ, if it cannot be read or ``frame_xy`` is not (F, 2).
+
+    Examples
+    --------
+    >>> import tempfile; folder = Path(tempfile.mkdtemp())
+    >>> np.savez(folder / "room.npz", frame_xy=np.array([[0.0, 1.0], [2.0, 3.0]]))
+    >>> read_map_trajectory(folder / "room.yaml").tolist(), read_map_trajectory(folder / "none.yaml")
+    ([[0.0, 1.0], [2.0, 3.0]], None)
     """
     npz = map_trajectory_path(yaml_path)
     if not npz.is_file():

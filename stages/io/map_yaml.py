@@ -184,7 +184,7 @@ def _mode(keys: _Keys) -> str:
 
 
 def read_map_yaml(yaml_path: str | Path) -> dict:
-    """Read the keys of a map_server YAML, checked as Nav2's ``loadMapYaml`` checks them.
+    r"""Read the keys of a map_server YAML, checked as Nav2's ``loadMapYaml`` checks them.
 
     Unlike Nav2 (which checks nothing there), a resolution that is not a positive finite number is an
     error too: nothing can be measured on it.
@@ -206,6 +206,15 @@ def read_map_yaml(yaml_path: str | Path) -> dict:
     ------
     InputFileError
         Naming the YAML, and the line of the key at fault where there is one.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "m.yaml"
+    >>> _ = path.write_text("image: m.pgm\nresolution: 0.05\norigin: [-1, 2.5, 0]\nnegate: 0\n"
+    ...                     "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    >>> meta = read_map_yaml(path)
+    >>> meta["image"] == str(path.parent / "m.pgm"), meta["resolution"], meta["origin"], meta["mode"], meta["negate"]
+    (True, 0.05, (-1.0, 2.5, 0.0), 'trinary', False)
     """
     path = Path(yaml_path)
     keys = _Keys(path, _compose_mapping(path))

@@ -19,7 +19,7 @@ from .trajectory import match_timestamps, read_trajectory
 
 
 def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Read an ORB-SLAM2 dump: ``x y z t_1 ... t_k`` per map point (timestamps of observing keyframes).
+    r"""Read an ORB-SLAM2 dump: ``x y z t_1 ... t_k`` per map point (timestamps of observing keyframes).
 
     Parameters
     ----------
@@ -36,6 +36,14 @@ def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, n
         Keyframe timestamp of each observation.
     line_numbers : (P,) int64
         The 1-based line of each point.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "map_points.txt"
+    >>> _ = path.write_text("1 2 3 10.0 11.0\n4 5 6 11.0\n")
+    >>> points, obs_point, obs_time, lines = read_orbslam_map_points(path)
+    >>> points.tolist(), obs_point.tolist(), obs_time.tolist(), lines.tolist()
+    ([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], [0, 0, 1], [10.0, 11.0, 11.0], [1, 2])
     """
     values, counts, lines = read_ragged_table(path, check_tail=True)
     if counts.size == 0:
@@ -74,7 +82,7 @@ def _ends_mid_line(path: str | Path) -> bool:
 def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, trajectory_format: str = "auto",
                       times_path: str | Path | None = None, timestamp_tolerance: float = 1e-4,
                       up: str = "-y", units: str = "slam") -> tuple[PointMap, dict]:
-    """Load an ORB-SLAM2 keyframe trajectory and its map points with observing-keyframe timestamps.
+    r"""Load an ORB-SLAM2 keyframe trajectory and its map points with observing-keyframe timestamps.
 
     Observations whose timestamp matches no keyframe (culled keyframes) are skipped and counted.
 
@@ -102,6 +110,15 @@ def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, traject
     report : dict
         ``keyframes``, ``map_points``, ``observations``, ``culled_observations`` (skipped),
         ``unobserved_points`` (points left with no observer).
+
+    Examples
+    --------
+    >>> import tempfile; folder = Path(tempfile.mkdtemp())
+    >>> _ = (folder / "kf.txt").write_text("10.0 0 0 0 0 0 0 1\n11.0 1 0 0 0 0 0 1\n")
+    >>> _ = (folder / "mp.txt").write_text("1 2 3 10.0 11.0\n4 5 6 11.0 12.0\n")  # 12.0: a culled keyframe
+    >>> cloud, report = load_orbslam_dump(folder / "kf.txt", folder / "mp.txt")
+    >>> cloud.n_frames, report["observations"], report["culled_observations"]
+    (2, 3, 1)
     """
     times, positions, rotations = read_trajectory(trajectory, trajectory_format, times_path)
     points, obs_point, obs_time, lines = read_orbslam_map_points(map_points)
@@ -135,7 +152,7 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
                               fov_x_deg: float = 90.0, fov_y_deg: float = 70.0, min_range: float = 0.1,
                               max_range: float | None = None, progress: ProgressCallback | None = None
                               ) -> tuple[PointMap, dict]:
-    """Load a plain trajectory plus a point cloud without observations; visibility from camera frustums.
+    r"""Load a plain trajectory plus a point cloud without observations; visibility from camera frustums.
 
     Parameters
     ----------
@@ -164,6 +181,15 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
     -----
     UserWarning
         When more than :data:`MANY_OBSERVATIONS` observations come out (naming ``max_range``).
+
+    Examples
+    --------
+    >>> import tempfile; folder = Path(tempfile.mkdtemp())
+    >>> _ = (folder / "kf.txt").write_text("10.0 0 0 0 0 0 0 1\n11.0 1 0 0 0 0 0 1\n")
+    >>> _ = (folder / "cloud.obj").write_text("v 0 0 2\nv 0.5 0 3\nv 0 0 -2\n")  # the last one behind the cameras
+    >>> cloud, report = load_trajectory_and_cloud(folder / "kf.txt", folder / "cloud.obj", max_range=10.0)
+    >>> report["observations"], report["unobserved_points"]
+    (4, 1)
     """
     times, positions, rotations = read_trajectory(trajectory, trajectory_format, times_path)
     points = read_point_cloud(cloud)

@@ -116,7 +116,7 @@ def _declared_count(path: Path, suffix: str) -> int | None:
 
 
 def read_obj_vertices(path: str | Path) -> np.ndarray:
-    """Read the vertex positions of a Wavefront OBJ file, from its ``v x y z [w | r g b]`` lines.
+    r"""Read the vertex positions of a Wavefront OBJ file, from its ``v x y z [w | r g b]`` lines.
 
     Faces and every other record are ignored, so a vertex-only OBJ (ORB-SLAM3's map point dump) works
     (Open3D's mesh reader drops vertices that no face uses).
@@ -130,6 +130,13 @@ def read_obj_vertices(path: str | Path) -> np.ndarray:
     -------
     (N, 3) float64
         The vertices, the file's units.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "map.obj"
+    >>> _ = path.write_text("# ORB-SLAM3 map points\nv 1 2 3\nv 4 5 6\nf 1 2 1\n")
+    >>> read_obj_vertices(path).tolist()
+    [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
     """
     data = read_bytes(path)
     matches = list(_OBJ_VERTEX.finditer(data))
@@ -160,7 +167,7 @@ def read_obj_vertices(path: str | Path) -> np.ndarray:
 
 
 def read_point_cloud(path: str | Path) -> np.ndarray:
-    """Read the points of a PLY / PCD / XYZ / PTS file (through Open3D) or the vertices of an OBJ file.
+    r"""Read the points of a PLY / PCD / XYZ / PTS file (through Open3D) or the vertices of an OBJ file.
 
     Parameters
     ----------
@@ -176,9 +183,14 @@ def read_point_cloud(path: str | Path) -> np.ndarray:
     ------
     InputFileError
         A missing file, an unsupported suffix, no points, or non-finite coordinates.
-    """
-    import open3d as o3d
 
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "cloud.xyz"
+    >>> _ = path.write_text("0 0 0\n1.5 2 3\n")
+    >>> read_point_cloud(path).tolist()
+    [[0.0, 0.0, 0.0], [1.5, 2.0, 3.0]]
+    """
     path = Path(path)
     if not path.is_file():
         raise InputFileError(path, "file not found")
@@ -186,6 +198,8 @@ def read_point_cloud(path: str | Path) -> np.ndarray:
     if suffix == ".obj":
         points = read_obj_vertices(path)
     elif suffix in _OPEN3D_SUFFIXES:
+        import open3d as o3d  # (lazy: an OBJ needs no Open3D)
+
         declared = _declared_count(path, suffix)
         points = np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64)
         if declared is not None and len(points) != declared:

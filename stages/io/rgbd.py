@@ -84,7 +84,7 @@ def _natural_key(path: Path) -> tuple:
 
 
 def list_7scenes(anchor: str | Path, stride: int = 1) -> RgbdSequence:
-    """List the frames of a 7-Scenes sequence folder: every ``frame-*.depth.png`` with its ``frame-*.pose.txt``.
+    r"""List the frames of a 7-Scenes sequence folder: every ``frame-*.depth.png`` with its ``frame-*.pose.txt``.
 
     Parameters
     ----------
@@ -97,6 +97,16 @@ def list_7scenes(anchor: str | Path, stride: int = 1) -> RgbdSequence:
     -------
     RgbdSequence
         The frames; the frame number is the timestamp.
+
+    Examples
+    --------
+    >>> import tempfile; seq = Path(tempfile.mkdtemp())
+    >>> for k in (0, 1, 2):
+    ...     _ = (seq / f"frame-{k:06d}.depth.png").write_bytes(b"")
+    ...     _ = (seq / f"frame-{k:06d}.pose.txt").write_text(f"1 0 0 {k}\n0 1 0 0\n0 0 1 0\n0 0 0 1\n")
+    >>> frames = list_7scenes(seq, stride=2)
+    >>> [Path(p).name for p in frames.depth_paths], frames.times.tolist(), frames.positions[:, 0].tolist()
+    (['frame-000000.depth.png', 'frame-000002.depth.png'], [0.0, 2.0], [0.0, 2.0])
     """
     folder = Path(anchor) if Path(anchor).is_dir() else Path(anchor).parent
     depth = sorted(folder.glob("frame-*.depth.png"))
@@ -124,7 +134,7 @@ _LIST_LINE = re.compile(rb"(?m)^[ \t]*([^\s#][^\s]*)[ \t]+(\S+)")
 
 
 def read_depth_list(path: str | Path) -> tuple[np.ndarray, list[str], np.ndarray]:
-    """Read a TUM image listing (``depth.txt``, ``rgb.txt``): ``timestamp filename`` per line, ``#`` comments.
+    r"""Read a TUM image listing (``depth.txt``, ``rgb.txt``): ``timestamp filename`` per line, ``#`` comments.
 
     Parameters
     ----------
@@ -139,6 +149,14 @@ def read_depth_list(path: str | Path) -> tuple[np.ndarray, list[str], np.ndarray
         The image file names, relative to the listing's folder.
     line_numbers : (N,) int
         The 1-based line of each entry.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "depth.txt"
+    >>> _ = path.write_text("# timestamp filename\n1.50 depth/1.50.png\n1.53 depth/1.53.png\n")
+    >>> times, names, lines = read_depth_list(path)
+    >>> times.tolist(), names, lines.tolist()
+    ([1.5, 1.53], ['depth/1.50.png', 'depth/1.53.png'], [2, 3])
     """
     data = read_bytes(path)
     matches = list(_LIST_LINE.finditer(data))
@@ -182,7 +200,7 @@ def _tum_depth_frames(groundtruth: Path, folder: Path, listing: Path) -> tuple[n
 
 
 def list_tum(groundtruth: str | Path, *, tolerance: float = 0.02, stride: int = 1) -> RgbdSequence:
-    """List the frames of a TUM RGB-D sequence, each with the groundtruth pose nearest in time.
+    r"""List the frames of a TUM RGB-D sequence, each with the groundtruth pose nearest in time.
 
     Parameters
     ----------
@@ -198,6 +216,17 @@ def list_tum(groundtruth: str | Path, *, tolerance: float = 0.02, stride: int = 
     -------
     RgbdSequence
         The matched frames (``unmatched``: how many were dropped).
+
+    Examples
+    --------
+    >>> import tempfile; seq = Path(tempfile.mkdtemp()); (seq / "depth").mkdir()
+    >>> for t in ("1.00", "2.00", "9.00"):
+    ...     _ = (seq / "depth" / f"{t}.png").write_bytes(b"")
+    >>> _ = (seq / "depth.txt").write_text("1.00 depth/1.00.png\n2.00 depth/2.00.png\n9.00 depth/9.00.png\n")
+    >>> _ = (seq / "groundtruth.txt").write_text("1.01 0 0 0 0 0 0 1\n2.00 3 0 0 0 0 0 1\n")
+    >>> frames = list_tum(seq)  # the frame at 9 s has no pose within 0.02 s
+    >>> frames.times.tolist(), frames.positions[:, 0].tolist(), frames.unmatched
+    ([1.0, 2.0], [0.0, 3.0], 1)
     """
     if Path(groundtruth).is_dir():
         groundtruth = Path(groundtruth) / "groundtruth.txt"
@@ -240,7 +269,7 @@ def _generic_by_timestamp(trajectory: str | Path, folder: Path, paths: list[Path
 
 def list_generic(trajectory: str | Path, *, depth_dir: str = "depth", association: str = "auto",
                  tolerance: float = 0.02, stride: int = 1) -> RgbdSequence:
-    """List a folder of depth images paired with the poses of a trajectory.
+    r"""List a folder of depth images paired with the poses of a trajectory.
 
     Parameters
     ----------
@@ -260,6 +289,16 @@ def list_generic(trajectory: str | Path, *, depth_dir: str = "depth", associatio
     -------
     RgbdSequence
         The frames.
+
+    Examples
+    --------
+    >>> import tempfile; seq = Path(tempfile.mkdtemp()); (seq / "depth").mkdir()
+    >>> for name in ("b.png", "a.png"):
+    ...     _ = (seq / "depth" / name).write_bytes(b"")
+    >>> _ = (seq / "poses.txt").write_text("0 0 0 0 0 0 1\n5 0 0 0 0 0 1\n")  # tx ty tz qx qy qz qw, by order
+    >>> frames = list_generic(seq / "poses.txt")
+    >>> [Path(p).name for p in frames.depth_paths], frames.positions[:, 0].tolist()
+    (['a.png', 'b.png'], [0.0, 5.0])
     """
     folder = Path(trajectory).parent / depth_dir
     if not folder.is_dir():
@@ -285,7 +324,7 @@ def list_generic(trajectory: str | Path, *, depth_dir: str = "depth", associatio
 
 def list_sequence(layout: str, path: str | Path, *, depth_dir: str = "depth", association: str = "auto",
                   tolerance: float = 0.02, stride: int = 1) -> RgbdSequence:
-    """List the frames of a sequence in ``layout``, every ``stride``-th.
+    r"""List the frames of a sequence in ``layout``, every ``stride``-th.
 
     Parameters
     ----------
@@ -305,6 +344,14 @@ def list_sequence(layout: str, path: str | Path, *, depth_dir: str = "depth", as
     -------
     RgbdSequence
         The frames.
+
+    Examples
+    --------
+    >>> import tempfile; seq = Path(tempfile.mkdtemp())
+    >>> _ = (seq / "frame-000000.depth.png").write_bytes(b"")
+    >>> _ = (seq / "frame-000000.pose.txt").write_text("1 0 0 1\n0 1 0 2\n0 0 1 3\n0 0 0 1\n")
+    >>> list_sequence("7scenes", seq).positions.tolist()
+    [[1.0, 2.0, 3.0]]
     """
     if stride < 1:
         raise ValueError(f"stride must be >= 1 (got {stride})")

@@ -90,6 +90,9 @@ def truncated_tail(data: bytes) -> str | None:
     ('its last number 0.1250 has 4 decimals, the lines before 6', None)
     >>> truncated_tail(rows + b"3.000000 "), truncated_tail(rows), truncated_tail(b"1 2\n3 4")
     ('it ends with a space', None, None)
+    >>> truncated_tail(b"0.25 0.50 0.7")  # one line: its other numbers
+    'its last number 0.7 has 1 decimals, the numbers before it 2'
+
     """
     if not data or data.endswith(b"\n"):
         return None
@@ -102,9 +105,12 @@ def truncated_tail(data: bytes) -> str | None:
         return None
     column, have = len(last) - 1, _decimals(last[-1])
     before = {_decimals(ln[column]) for ln in lines[:-1] if len(ln) > column}
+    where = "the lines before"
+    if not before and len(last) >= 3:  # a file of one line: its other numbers
+        before, where = {_decimals(t) for t in last[:-1]}, "the numbers before it"
     if have is None or len(before) != 1 or None in before or have >= min(before):
         return None
-    return f"its last number {last[-1].decode()} has {have} decimals, the lines before {before.pop()}"
+    return f"its last number {last[-1].decode()} has {have} decimals, {where} {before.pop()}"
 
 
 def refuse_cut_tail(data: bytes, path: str | Path, line: int) -> None:

@@ -52,7 +52,7 @@ def quaternion_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def read_tum_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a TUM trajectory ``timestamp tx ty tz qx qy qz qw`` (camera→world).
+    r"""Read a TUM trajectory ``timestamp tx ty tz qx qy qz qw`` (camera→world).
 
     Parameters
     ----------
@@ -67,6 +67,14 @@ def read_tum_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
         Camera centres, the trajectory's units.
     rotations : (N, 3, 3) float64
         Camera→world rotations.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "kf.txt"
+    >>> _ = path.write_text("1.0 0 0 0 0 0 0 1\n2.5 1 2 3 0 0 0.7071068 0.7071068\n")
+    >>> times, positions, rotations = read_tum_trajectory(path)
+    >>> times.tolist(), positions[1].tolist(), np.allclose(rotations[1], [[0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    ([1.0, 2.5], [1.0, 2.0, 3.0], True)
     """
     rows, lines = read_fixed_table(path, 8, "a TUM pose (timestamp tx ty tz qx qy qz qw)")
     with np.errstate(over="ignore"):  # a 1e308 component: |q| = inf, reported below
@@ -87,7 +95,7 @@ def read_tum_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def read_kitti_trajectory(path: str | Path, times_path: str | Path | None = None
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a KITTI trajectory: the 3×4 camera→world matrix per row (12 numbers, row-major), or 13 numbers,
+    r"""Read a KITTI trajectory: the 3×4 camera→world matrix per row (12 numbers, row-major), or 13 numbers,
     a timestamp followed by the matrix (as some tools write it).
 
     Parameters
@@ -106,6 +114,14 @@ def read_kitti_trajectory(path: str | Path, times_path: str | Path | None = None
         Camera centres, the trajectory's units.
     rotations : (N, 3, 3) float64
         Camera→world rotations.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "poses.txt"
+    >>> _ = path.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 4 0 1 0 5 0 0 1 6\n")
+    >>> times, positions, rotations = read_kitti_trajectory(path)
+    >>> times.tolist(), positions[1].tolist(), rotations[1].tolist() == np.eye(3).tolist()
+    ([0.0, 1.0], [4.0, 5.0, 6.0], True)
     """
     rows, lines = read_fixed_table(path, (12, 13), "a KITTI pose (3x4 matrix, 12 numbers, or t + 12)")
     own_times = rows[:, 0].copy() if rows.shape[1] == 13 else None
@@ -132,7 +148,7 @@ def read_kitti_trajectory(path: str | Path, times_path: str | Path | None = None
 
 
 def sniff_trajectory_format(path: str | Path) -> str:
-    """Tell a trajectory's format from its first data line.
+    r"""Tell a trajectory's format from its first data line.
 
     Parameters
     ----------
@@ -143,6 +159,13 @@ def sniff_trajectory_format(path: str | Path) -> str:
     -------
     str
         ``"tum"`` (8 columns) or ``"kitti"`` (12 columns, or 13 with a timestamp).
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "t.txt"
+    >>> _ = path.write_text("1.0 0 0 0 0 0 0 1\n")
+    >>> sniff_trajectory_format(path)
+    'tum'
     """
     _, counts, lines = read_ragged_table(path)
     if counts.size == 0:
@@ -157,7 +180,7 @@ def sniff_trajectory_format(path: str | Path) -> str:
 
 def read_trajectory(path: str | Path, fmt: str = "auto", times_path: str | Path | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a TUM or KITTI trajectory (camera→world).
+    r"""Read a TUM or KITTI trajectory (camera→world).
 
     Parameters
     ----------
@@ -176,6 +199,13 @@ def read_trajectory(path: str | Path, fmt: str = "auto", times_path: str | Path 
         Camera centres, the trajectory's units.
     rotations : (N, 3, 3) float64
         Camera→world rotations.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "t.txt"
+    >>> _ = path.write_text("1 0 0 7 0 1 0 8 0 0 1 9\n")
+    >>> read_trajectory(path)[1].tolist()
+    [[7.0, 8.0, 9.0]]
     """
     if fmt == "auto":
         fmt = sniff_trajectory_format(path)
@@ -263,7 +293,7 @@ def _check_rotations(rotations: np.ndarray, path: str | Path, lines: np.ndarray 
 
 
 def read_pose_matrix(path: str | Path) -> np.ndarray:
-    """Read one 4×4 camera→world matrix from a text file (7-Scenes ``frame-*.pose.txt``), checked.
+    r"""Read one 4×4 camera→world matrix from a text file (7-Scenes ``frame-*.pose.txt``), checked.
 
     Parameters
     ----------
@@ -274,6 +304,13 @@ def read_pose_matrix(path: str | Path) -> np.ndarray:
     -------
     (4, 4) float64
         The pose; its rotation part is a rotation, its translation in the file's units (metres).
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "frame-000000.pose.txt"
+    >>> _ = path.write_text("0 -1 0 1\n1 0 0 2\n0 0 1 3\n0 0 0 1\n")
+    >>> read_pose_matrix(path)[:3, 3].tolist()
+    [1.0, 2.0, 3.0]
     """
     rows, lines = read_fixed_table(path, 4, "a 4x4 pose matrix row")
     if rows.shape[0] != 4:
@@ -285,7 +322,7 @@ def read_pose_matrix(path: str | Path) -> np.ndarray:
 
 
 def read_pose_table(path: str | Path) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
-    """Read a trajectory with one pose per line: TUM (8 columns), ``tx ty tz qx qy qz qw`` (7), KITTI 3×4
+    r"""Read a trajectory with one pose per line: TUM (8 columns), ``tx ty tz qx qy qz qw`` (7), KITTI 3×4
     (12) or 4×4 row-major (16).
 
     Parameters
@@ -301,6 +338,14 @@ def read_pose_table(path: str | Path) -> tuple[np.ndarray | None, np.ndarray, np
         Camera centres, the file's units.
     rotations : (N, 3, 3) float64
         Camera→world rotations.
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "poses.txt"
+    >>> _ = path.write_text("1 2 3 0 0 0 1\n")
+    >>> times, positions, rotations = read_pose_table(path)
+    >>> times, positions.tolist(), rotations[0].tolist() == np.eye(3).tolist()
+    (None, [[1.0, 2.0, 3.0]], True)
     """
     _, counts, _ = read_ragged_table(path)
     if counts.size == 0:
@@ -327,7 +372,7 @@ def read_pose_table(path: str | Path) -> tuple[np.ndarray | None, np.ndarray, np
 
 
 def read_gravity_down(path: str | Path) -> np.ndarray:
-    """Read a gravity vector from a file of 3 numbers (7-Scenes ``gravity-direction.txt``).
+    r"""Read a gravity vector from a file of 3 numbers (7-Scenes ``gravity-direction.txt``).
 
     Parameters
     ----------
@@ -338,6 +383,13 @@ def read_gravity_down(path: str | Path) -> np.ndarray:
     -------
     (3,) float64
         The unit gravity vector (down).
+
+    Examples
+    --------
+    >>> import tempfile; path = Path(tempfile.mkdtemp()) / "gravity-direction.txt"
+    >>> _ = path.write_text("0 3 4\n")
+    >>> read_gravity_down(path).tolist()
+    [0.0, 0.6, 0.8]
     """
     values, _, lines = read_ragged_table(path)
     if values.size != 3:
