@@ -10,7 +10,10 @@
 
 from .config import load_config
 from .errors import CloudgridError, ConfigError, InputFileError, StageError
+from .open3d_plotly import defer_open3d_plotly
 from .runner import RunResult, run
+
+defer_open3d_plotly()  # a stage that imports Open3D does not import its Plotly/Dash viewer with it
 
 __all__ = ["CloudgridError", "ConfigError", "InputFileError", "RunResult", "StageError", "load_config", "run"]
 __version__ = "0.1.0"

@@ -21,7 +21,8 @@ from stages.grid.geometry import MAX_CELLS
 class StageParams(BaseModel):
     """Base of every stage's params: frozen, strict about types, unknown keys are errors."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, validate_default=True)
+    # defer_build: a model builds its validator on first use, so listing the stages builds none
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, validate_default=True, defer_build=True)
 
     #: old param name → new one: a config that still uses the old name gets an error naming the new one
     renamed_params: ClassVar[dict[str, str]] = {}

@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from pipeline import run
+from pipeline.open3d_plotly import MODULE as STAND_IN
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -92,7 +93,8 @@ def run_fresh(tmp_path: Path, *argv: str, preload: str = "") -> tuple[int, list[
 
 
 def heavy_in(modules: list[str]) -> list[str]:
-    return sorted({m.split(".")[0] for m in modules if m.split(".")[0] in HEAVY})
+    # (the stand-in for open3d.visualization.draw_plotly that ``import pipeline`` installs is no import of Open3D)
+    return sorted({m.split(".")[0] for m in modules if m.split(".")[0] in HEAVY and m != STAND_IN})
 
 
 @pytest.mark.parametrize("argv", [("--help",), ("stages",),
@@ -123,3 +125,28 @@ def test_cached_run_imports_no_heavy_library(tmp_path):
     assert statuses.count("written") == 2 and statuses.count("cached") == len(SMALL["stages"]) - 2, stdout
     assert heavy_in(modules) == []
     assert (tmp_path / "out" / "sparse.pgm").is_file() and (tmp_path / "out" / "logodds.npz").is_file()
+
+
+OPEN3D_CHECK = """
+import json, sys
+import pipeline
+import numpy as np
+import open3d as o3d
+cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.random.default_rng(0).random((50, 3))))
+cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(8))
+before = sorted({m.split(".")[0] for m in sys.modules} & {"dash", "plotly"})
+from pipeline.open3d_plotly import MODULE, _real
+_real()  # what the first call of o3d.visualization.draw_plotly does
+print(json.dumps({"normals": len(cloud.normals), "before": before, "after": "dash" in sys.modules,
+                  "draw_plotly": [o3d.visualization.draw_plotly.__module__, callable(o3d.visualization.draw_plotly)]}))
+"""
+
+
+def test_open3d_imports_without_its_plotly_viewer():
+    """``import pipeline`` defers open3d.visualization.draw_plotly (Dash, Plotly): Open3D works without it,
+    and the real module takes its place when one of its functions is first called."""
+    proc = subprocess.run([sys.executable, "-c", OPEN3D_CHECK], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    record = json.loads(proc.stdout.splitlines()[-1])
+    assert record == {"normals": 50, "before": [], "after": True,
+                      "draw_plotly": ["open3d.visualization.draw_plotly", True]}

@@ -12,7 +12,6 @@ from pydantic import model_validator
 
 from pipeline.params import InputPath, StageParams, param
 from pipeline.registry import stage
-from stages.io.carmen import read_carmen
 
 
 class CarmenParams(StageParams):
@@ -39,6 +38,8 @@ class CarmenParams(StageParams):
        description="CARMEN log FLASER/RLASER/ROBOTLASER1 scans (plain, gzip or bzip2) with their poses; "
                    "max-range = no return")
 def run_carmen(inputs: dict, params: CarmenParams) -> dict:
+    from stages.io.carmen import read_carmen  # (here: listing or validating stages loads no reader)
+
     start = time.perf_counter()
     scans, report = read_carmen(params.path, laser=params.laser, max_range=params.max_range, stride=params.stride,
                                 rear_yaw_offset=params.rear_yaw_offset)

@@ -13,8 +13,6 @@ from typing import Literal
 from pipeline.params import InputPath, StageParams, param
 from pipeline.registry import stage
 from stages.errors import InputFileError
-from stages.io.map_reader import expand_home, map_trajectory_path, read_map_server, read_map_trajectory
-from stages.io.map_yaml import read_map_yaml
 from stages.model import OCCUPIED, UNKNOWN, TernaryGrid
 
 
@@ -30,6 +28,9 @@ def map_reads(params: LoadMapParams) -> list[str]:
     """The files a map stage reads besides ``path``, in the order it reads them: the trajectory NPZ (when
     there is one) and the image the YAML names. A file that cannot be read is left out: the stage itself
     then reports what is wrong."""
+    from stages.io.map_reader import expand_home, map_trajectory_path  # (here: validating loads no reader)
+    from stages.io.map_yaml import read_map_yaml
+
     files = [str(map_trajectory_path(params.trajectory or params.path))]
     try:
         files.append(read_map_yaml(expand_home(params.path))["image"])
@@ -39,6 +40,8 @@ def map_reads(params: LoadMapParams) -> list[str]:
 
 
 def _load_map(params: LoadMapParams) -> tuple[TernaryGrid, dict]:
+    from stages.io.map_reader import read_map_server, read_map_trajectory
+
     xy = read_map_trajectory(params.trajectory or params.path)
     grid = read_map_server(params.path, frame_xy=xy, nav2=params.nav2)
     known = grid.cells != UNKNOWN

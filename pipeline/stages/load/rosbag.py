@@ -17,7 +17,6 @@ from pydantic import BeforeValidator, model_validator
 from pipeline.params import InputLocation, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.io.rosbag import SENSOR_TYPES, bag_paths, read_bag, sensor_topic
 from stages.model import DepthFrames, LaserScans, PointMap
 
 from .scans import LidarFilterParams, RigidTransform, _as_tuple
@@ -106,6 +105,8 @@ class RosbagParams(LidarFilterParams):
 def rosbag_reads(params: RosbagParams) -> list[str]:
     """The files of a bag folder (ROS 2: metadata and storage files; or the .bag files of a folder), which
     ``path`` keys only by their listing; a .bag file ``path`` is keyed by its content already."""
+    from stages.io.rosbag import bag_paths  # (here: listing or validating stages loads no bag reader)
+
     try:
         paths = bag_paths(params.path)
     except (OSError, ValueError):
@@ -138,6 +139,8 @@ def _check_kind(params: RosbagParams, topic: str, kind: str) -> None:
     if kind == "depth":
         wrong = [k for k in ("far_as_no_return",) if k in given]
     if wrong:
+        from stages.io.rosbag import SENSOR_TYPES
+
         raise ValueError(f"{', '.join(wrong)} do not apply to {topic}, a {SENSOR_TYPES[kind]} topic")
 
 
@@ -145,6 +148,8 @@ def _check_kind(params: RosbagParams, topic: str, kind: str) -> None:
        description="ROS 1 / ROS 2 bag (rosbags): LaserScan → scans, PointCloud2 → cloud, depth Image → depth, "
                    "posed by /tf (chain lookup, slerp) or odometry")
 def run_rosbag(inputs: dict, params: RosbagParams) -> dict:
+    from stages.io.rosbag import read_bag, sensor_topic
+
     topic, kind = sensor_topic(params.path, params.source, params.topic)
     _check_kind(params, topic, kind)
     statics = [(t.parent, t.child, t.matrix()) for t in params.static_transforms]

@@ -16,9 +16,8 @@ from pydantic import BeforeValidator, model_validator
 from pipeline.params import HeightBandParams, InputLocation, InputPath, StageParams, Vector3, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.io.ros_tf import rigid_matrix
-from stages.io.scans import POSE_ROLES, list_scan_files
-from stages.transform.lidar import load_scan_sequence
+
+# the readers are imported where they are used: listing or validating stages loads none of them
 
 
 def _as_tuple(value: Any) -> Any:
@@ -38,6 +37,8 @@ class RigidTransform(StageParams):
 
     @model_validator(mode="after")
     def _check_rotation(self) -> RigidTransform:
+        from stages.io.ros_tf import rigid_matrix
+
         try:
             rigid_matrix(self.xyz, rpy=self.rpy, quaternion=self.quaternion)
         except ValueError as exc:
@@ -46,6 +47,8 @@ class RigidTransform(StageParams):
 
     def matrix(self) -> np.ndarray:
         """The 4×4 matrix."""
+        from stages.io.ros_tf import rigid_matrix
+
         return rigid_matrix(self.xyz, rpy=self.rpy, quaternion=self.quaternion)
 
 
@@ -117,6 +120,8 @@ class ScansParams(LidarFilterParams):
         if self.pose_columns is not None:
             if self.pose_format not in ("auto", "columns"):
                 raise ValueError(f"'pose_columns' only applies to pose_format 'columns' (got {self.pose_format!r})")
+            from stages.io.scans import POSE_ROLES
+
             unknown = sorted(set(self.pose_columns) - set(POSE_ROLES))
             if unknown:
                 raise ValueError(f"'pose_columns' has unknown roles {', '.join(unknown)} (roles: "
@@ -131,6 +136,8 @@ class ScansParams(LidarFilterParams):
 
 def scans_reads(params: ScansParams) -> list[str]:
     """The scan files, in the order they are read (none when the folder cannot be listed: the stage says why)."""
+    from stages.io.scans import list_scan_files
+
     try:
         return [str(p) for p in list_scan_files(params.path, params.glob)[::params.stride]]
     except (OSError, ValueError):
@@ -141,6 +148,8 @@ def scans_reads(params: ScansParams) -> list[str]:
        description="3D lidar scans (PCD/PLY/XYZ/KITTI bin) + poses → a cloud, scan by scan: range limits, "
                    "voxel grid, ground (RANSAC plane or height band)")
 def run_scans(inputs: dict, params: ScansParams) -> dict:
+    from stages.transform.lidar import load_scan_sequence
+
     mount = None if params.sensor_to_body is None else params.sensor_to_body.matrix()
     with progress_callback() as progress:
         cloud, report = load_scan_sequence(

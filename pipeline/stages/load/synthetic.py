@@ -8,7 +8,7 @@ procedural building, its depth frames, laser scans, sparse feature map and exact
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import model_validator
@@ -16,7 +16,10 @@ from pydantic import model_validator
 from pipeline.params import StageParams, param
 from pipeline.registry import stage
 from stages.model import OBSTACLE, UNKNOWN, DepthFrames, LaserScans, PointMap
-from stages.synthetic import DepthCamera, Generated, generate, make_room_dump, ternary_of
+
+if TYPE_CHECKING:
+    from stages.synthetic import DepthCamera, Generated
+# the generators (Open3D) are imported inside the run wrappers: listing or validating stages loads none of them
 
 
 class SyntheticParams(StageParams):
@@ -120,6 +123,8 @@ def _empty_outputs(out: Generated, camera: DepthCamera, params: SyntheticParams)
        description="Procedural building (Open3D mesh): Kinect-like depth, laser scans, sparse edge features "
                    "and the exact ground-truth grid")
 def run_synthetic(inputs: dict, params: SyntheticParams) -> dict:
+    from stages.synthetic import DepthCamera, generate, ternary_of
+
     camera = DepthCamera(params.width, params.height, params.fx, params.fy, params.cx, params.cy,
                          params.depth_min, params.depth_max)
     kwargs = params.model_dump()
@@ -146,6 +151,8 @@ class SyntheticRoomParams(StageParams):
 @stage("load.synthetic_room", version=1, params=SyntheticRoomParams, outputs=("cloud",),
        description="A generated ORB-style dump: a room with boxes and a keyframe loop (no data needed)")
 def run_synthetic_room(inputs: dict, params: SyntheticRoomParams) -> dict:
+    from stages.synthetic import make_room_dump
+
     dump = make_room_dump(seed=params.seed, room_x=params.room_x, room_y=params.room_y,
                           n_keyframes=params.keyframes, n_points=params.points, noise=params.noise,
                           max_range=params.max_range)
