@@ -139,3 +139,19 @@ def test_band_heights_and_slope_lengths_in_metres_are_converted() -> None:
         run_height({"cloud": cloud.replace(scale=None)}, metres)
     with pytest.raises(ValueError, match="'radius', 'ground_tolerance', 'floor_height' given in metres"):
         run_slope({"cloud": cloud.replace(scale=None)}, SlopeParams(length_units="m"))
+
+
+def test_grid_band_heights_in_metres_are_converted(dump) -> None:
+    from pipeline.stages.grid import CountersParams, run_counters
+
+    kf, pts = dump
+    cloud = to_ground_frame(run_orbslam({}, OrbslamParams(trajectory=str(kf), map_points=str(pts),
+                                                          scale=SLAM_UNIT))["cloud"])
+    common = {"resolution": 0.05, "free_space": "band", "height_reference": "map"}
+    metres = CountersParams(**common, min_obstacle_height=0.2, max_obstacle_height=1.2, length_units="m")
+    units = CountersParams(**common, min_obstacle_height=0.2 / SLAM_UNIT, max_obstacle_height=1.2 / SLAM_UNIT)
+    a, b = run_counters({"cloud": cloud}, metres), run_counters({"cloud": cloud}, units)
+    assert a["counters"].visit.sum() > 0 and np.array_equal(a["counters"].visit, b["counters"].visit)
+    assert a["counters"].geometry.metres_per_unit == SLAM_UNIT
+    with pytest.raises(ValueError, match="'min_obstacle_height'.* given in metres.*'scale'"):
+        run_counters({"cloud": cloud.replace(scale=None)}, metres)

@@ -36,19 +36,29 @@ class FreeSpaceParams(HeightBandParams):
     free_space: Literal["band", "footprint"] = param(
         "footprint", description="band: a ray clears a cell only where its 3D segment passes through the height "
                                  "band there (3D points only); footprint: every cell under the ray")
+    length_units: Literal["map", "m"] = param(
+        "map", description="units of min/max_obstacle_height and floor_height: map (the cloud's units) or m "
+                           "(metres, converted with the cloud's metric scale; an error when it is unknown)")
 
 
 def _band(cloud: PointMap, params: FreeSpaceParams) -> tuple[float, float, dict]:
     """Map z of the band for ``free_space: band`` and its report."""
     from stages.grid.band import band_limits
+    from stages.transform.observation_range import lengths_in_map_units
 
-    floor = params.floor_height
+    band = lengths_in_map_units({"min_obstacle_height": params.min_obstacle_height,
+                                 "max_obstacle_height": params.max_obstacle_height,
+                                 "floor_height": params.floor_height}, units=params.length_units,
+                                metres_per_unit=metres_per_unit(cloud),
+                                context=": give load.orbslam its 'scale', or align the cloud to metric poses with "
+                                        "transform.align_trajectory")
+    floor = band["floor_height"]
     if params.height_reference == "map":
         floor = 0.0
     elif params.height_reference == "sensor":
         floor = float(np.mean(cloud.frame_position[:, 2]))
-    z_lo, z_hi, report = band_limits(cloud, min_obstacle_height=params.min_obstacle_height,
-                                     max_obstacle_height=params.max_obstacle_height, floor_height=floor)
+    z_lo, z_hi, report = band_limits(cloud, min_obstacle_height=band["min_obstacle_height"],
+                                     max_obstacle_height=band["max_obstacle_height"], floor_height=floor)
     return z_lo, z_hi, {"free_space": "band", **report}
 
 # -- grid.counters -------------------------------------------------------------------------------------
