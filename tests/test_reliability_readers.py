@@ -205,3 +205,12 @@ def test_a_truncated_map_pgm_gets_one_line_on_the_process_stderr(tmp_path, capfd
     err = capfd.readouterr().err
     assert err.splitlines() == [f"cloudgrid: error: stage 'load.map': {tmp_path / 'm.pgm'}: cannot decode the map "
                                 "image (not a PGM/PNG/... OpenCV reads)"], err
+
+
+def test_an_obj_cut_after_its_last_v_is_refused(tmp_path):
+    path = tmp_path / "c.obj"
+    path.write_text("v 0.1 0.2 0.3\nv 0.4 0.5 0.6\nv")
+    with pytest.raises(InputFileError, match=r"c.obj:3: the file ends without a newline at a 'v' with no numbers"):
+        read_point_cloud(path)
+    path.write_text("v 0.1 0.2 0.3\nvn 0 0 1")  # another record, whole
+    assert read_point_cloud(path).tolist() == [[0.1, 0.2, 0.3]]

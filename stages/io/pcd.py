@@ -42,6 +42,14 @@ BYTES_PER_POINT = 48
 def declared_points(path: Path, count: str, line: int) -> int:
     """The point count a PLY / PCD header declares, checked against the memory limit before anything is
     read.
+
+    >>> declared_points(Path("c.pcd"), "50", 10)
+    50
+    >>> try:
+    ...     declared_points(Path("c.pcd"), "-5", 10)
+    ... except InputFileError as exc:
+    ...     print(exc)
+    c.pcd:10: negative point count -5
     """
     try:
         n = int(count)

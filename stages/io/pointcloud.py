@@ -146,6 +146,9 @@ def read_obj_vertices(path: str | Path) -> np.ndarray:
     def line_of(k: int) -> int:
         return data.count(b"\n", 0, matches[k].start()) + 1
 
+    if data[data.rfind(b"\n") + 1:].split() == [b"v"]:  # the file ends at a bare "v": cut
+        raise InputFileError(path, "the file ends without a newline at a 'v' with no numbers: is it truncated?",
+                             data.count(b"\n") + 1)
     payload = b"\n".join(m.group(1) for m in matches)
     if matches[-1].end() == len(data):  # the file ends inside its last vertex line
         refuse_cut_tail(payload, path, line_of(len(matches) - 1))

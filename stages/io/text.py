@@ -114,7 +114,15 @@ def truncated_tail(data: bytes) -> str | None:
 
 
 def refuse_cut_tail(data: bytes, path: str | Path, line: int) -> None:
-    """Raise InputFileError at ``line`` if :func:`truncated_tail` finds the end of ``data`` cut."""
+    r"""Raise InputFileError at ``line`` if :func:`truncated_tail` finds the end of ``data`` cut.
+
+    >>> refuse_cut_tail(b"1.50 2.25\n1.75 2.50", "t.txt", 2)  # whole (no newline, same decimals)
+    >>> try:
+    ...     refuse_cut_tail(b"1.50 2.25\n1.75 2.5", "t.txt", 2)
+    ... except InputFileError as exc:
+    ...     print(exc.message[:71])
+    the file ends without a newline and its last number 2.5 has 1 decimals,
+    """
     reason = truncated_tail(data)
     if reason is not None:
         raise InputFileError(path, f"the file ends without a newline and {reason}: is it truncated? (if the file "
