@@ -75,6 +75,22 @@ def _alarm(signum, frame):
     raise Hang()
 
 
+def _binary_pcd_seeds(work: Path) -> dict[str, bytes]:
+    """Binary and binary_compressed PCD seeds with colours (40 points), written by Open3D."""
+    import numpy as np
+    import open3d as o3d
+
+    rng = np.random.default_rng(4)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rng.random((40, 3))))
+    cloud.colors = o3d.utility.Vector3dVector(rng.random((40, 3)))
+    seeds = {}
+    for kind, compressed in (("bpcd", False), ("cpcd", True)):
+        path = work / f"seed_{kind}.pcd"
+        o3d.io.write_point_cloud(str(path), cloud, write_ascii=False, compressed=compressed)
+        seeds[kind] = path.read_bytes()
+    return seeds
+
+
 def readers(work: Path) -> dict[str, tuple[str, bytes, callable]]:
     """reader → (file name, seed bytes, config builder(path of the mutated file) → config dict or None)."""
     orb_traj, orb_points = orb_texts(work)
@@ -116,8 +132,11 @@ def readers(work: Path) -> dict[str, tuple[str, bytes, callable]]:
              "KITTI trajectory": ("traj.txt", kitti_text(), kitti)}
     for laser in ("FLASER", "RLASER", "ROBOTLASER1"):
         table[f"CARMEN {laser}"] = ("scans.log", carmen_text(laser), carmen(laser))
-    for kind, name in (("ply", "c.ply"), ("bply", "c.ply"), ("pcd", "c.pcd"), ("xyz", "c.xyz"), ("obj", "c.obj")):
-        table[{"bply": "PLY binary", "ply": "PLY ASCII"}.get(kind, kind.upper())] = (name, clouds[kind], cloud)
+    clouds.update(_binary_pcd_seeds(work))
+    for kind, name in (("ply", "c.ply"), ("bply", "c.ply"), ("pcd", "c.pcd"), ("bpcd", "c.pcd"), ("cpcd", "c.pcd"),
+                       ("xyz", "c.xyz"), ("obj", "c.obj")):
+        label = {"bply": "PLY binary", "ply": "PLY ASCII", "bpcd": "PCD binary", "cpcd": "PCD compressed"}
+        table[label.get(kind, kind.upper())] = (name, clouds[kind], cloud)
     table["map YAML"] = ("map.yaml", myaml.replace(b"map.pgm", str(work / "seed_map.pgm").encode()), map_yaml)
     table["map PGM"] = ("seed_map.pgm", mpgm, lambda p: map_yaml(work / "seed_map.yaml"))
     table["config YAML"] = ("config.yaml", CONFIG_SEED, None)

@@ -122,8 +122,25 @@ def test_carmen(mutation, laser):
     assert not (r[np.isfinite(r)] < 0).any()
 
 
-_CLOUDS = cloud_seeds(_DIR)
-_SUFFIX = {"ply": ".ply", "bply": ".ply", "pcd": ".pcd", "xyz": ".xyz", "obj": ".obj"}
+def _binary_pcd_seeds() -> dict[str, bytes]:
+    """Binary and binary_compressed PCD seeds (with colours): Open3D's reader of those trusts the header's
+    sizes, which ``stages.io.pcd`` checks first (a mutated ASCII header crashed it)."""
+    import open3d as o3d
+
+    rng = np.random.default_rng(4)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rng.random((40, 3))))
+    cloud.colors = o3d.utility.Vector3dVector(rng.random((40, 3)))
+    seeds = {}
+    for kind, compressed in (("bpcd", False), ("cpcd", True)):
+        path = _DIR / f"seed_{kind}.pcd"
+        o3d.io.write_point_cloud(str(path), cloud, write_ascii=False, compressed=compressed)
+        seeds[kind] = path.read_bytes()
+    return seeds
+
+
+_CLOUDS = {**cloud_seeds(_DIR), **_binary_pcd_seeds()}
+_SUFFIX = {"ply": ".ply", "bply": ".ply", "pcd": ".pcd", "bpcd": ".pcd", "cpcd": ".pcd", "xyz": ".xyz",
+           "obj": ".obj"}
 
 
 @FUZZ
