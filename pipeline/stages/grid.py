@@ -33,9 +33,15 @@ class FreeSpaceParams(HeightBandParams):
     floor_height: float | None = param(None, unit="m", allow_inf_nan=False,
                                        description="free_space band: map z of the floor (default: the median z of "
                                                    "the ground points; height_reference floor only)")
-    free_space: Literal["band", "footprint"] = param(
+    free_space: Literal["band", "column", "footprint"] = param(
         "footprint", description="band: a ray clears a cell only where its 3D segment passes through the height "
-                                 "band there (3D points only); footprint: every cell under the ray")
+                                 "band there (3D points only); column: the same per height slab, a cell as free "
+                                 "as its most occupied slab; footprint: every cell under the ray")
+    band_slabs: int = param(10, ge=1, le=64, description="free_space column: slabs of equal height the band is "
+                                                        "split into (1: band)")
+    ground_end: Literal["visit", "ray"] = param(
+        "visit", description="free_space band/column: a ground point's end cell gets a visit (visit), or only "
+                             "where its segment crosses the band over it, like its ray's other cells (ray)")
     length_units: Literal["map", "m"] = param(
         "map", description="units of min/max_obstacle_height and floor_height: map (the cloud's units) or m "
                            "(metres, converted with the cloud's metric scale; an error when it is unknown)")
@@ -59,7 +65,13 @@ def _band(cloud: PointMap, params: FreeSpaceParams) -> tuple[float, float, dict]
         floor = float(np.mean(cloud.frame_position[:, 2]))
     z_lo, z_hi, report = band_limits(cloud, min_obstacle_height=band["min_obstacle_height"],
                                      max_obstacle_height=band["max_obstacle_height"], floor_height=floor)
-    return z_lo, z_hi, {"free_space": "band", **report}
+    return z_lo, z_hi, {"free_space": params.free_space, **report}
+
+
+def _slabs(params: FreeSpaceParams) -> int:
+    """Slabs of the band: ``band_slabs`` for ``free_space: column``, one for ``band``."""
+    return params.band_slabs if params.free_space == "column" else 1
+
 
 # -- grid.counters -------------------------------------------------------------------------------------
 
@@ -79,7 +91,7 @@ class CountersParams(ExtentParams, FreeSpaceParams):
 
     @model_validator(mode="after")
     def _check_partitions(self) -> CountersParams:
-        if self.partitions > 1 and self.free_space == "band":
+        if self.partitions > 1 and self.free_space != "footprint":
             raise ValueError("partitions > 1 needs free_space: footprint (the band kernel is not partitioned)")
         return self
 
@@ -100,9 +112,9 @@ def _check_counters_cloud(cloud: PointMap) -> None:
 @stage("grid.counters", version=2, params=CountersParams, inputs=("cloud",), outputs=("counters",),
        description="Bresenham ray casting of keyframe→point rays into visit/occupied counters")
 def run_counters(inputs: dict, params: CountersParams) -> dict:
-    from stages.grid.band import count_observations_band
     from stages.grid.counters import count_observations, counter_geometry
     from stages.grid.partition import count_partitioned, partition_executor
+    from stages.grid.slabs import count_observations_column
 
     cloud: PointMap = inputs["cloud"]
     _check_counters_cloud(cloud)
@@ -115,11 +127,12 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
                              "raise 'resolution' or use a fixed extent")
     geometry = dataclasses.replace(geometry, metres_per_unit=metres_per_unit(cloud))  # the scale travels on
     with progress_callback() as progress:
-        if params.free_space == "band":
+        if params.free_space != "footprint":
             z_lo, z_hi, band_report = _band(cloud, params)
-            counters, report = count_observations_band(cloud, geometry, z_lo=z_lo, z_hi=z_hi,
-                                                       local=params.local_counters, ground_rays=params.ground_rays,
-                                                       threads=params.threads or None, progress=progress)
+            counters, report = count_observations_column(cloud, geometry, z_lo=z_lo, z_hi=z_hi, n_slabs=_slabs(params),
+                                                         ground_end=params.ground_end == "visit",
+                                                         local=params.local_counters, ground_rays=params.ground_rays,
+                                                         threads=params.threads or None, progress=progress)
             report = {**band_report, **report}
         elif params.partitions > 1:  # issue 12 item 7
             with partition_executor(params.partition_executor, params.partitions) as executor:
@@ -221,8 +234,8 @@ def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridG
        description="Log-odds occupancy, inverse range sensor model, of laser scans or 3D points (one update per "
                    "cell per frame, clamped)")
 def run_logodds(inputs: dict, params: LogOddsParams) -> dict:
-    from stages.grid.band import map_logodds_band
     from stages.grid.logodds import map_logodds, probability_from_logodds
+    from stages.grid.slabs import map_logodds_slabs
 
     which, source, frame_xy = _logodds_source(inputs, params)
     geometry = _logodds_grid(source, params)
@@ -231,10 +244,11 @@ def run_logodds(inputs: dict, params: LogOddsParams) -> dict:
              "z_max": params.z_max, "clear_range": params.clear_range, "l_min": params.l_min, "l_max": params.l_max}
     band_report: dict = {}
     with progress_callback() as progress:
-        if params.free_space == "band" and which == "cloud":
+        if params.free_space != "footprint" and which == "cloud":
             z_lo, z_hi, band_report = _band(source, params)
-            logodds, observed, report = map_logodds_band(source, geometry, z_lo=z_lo, z_hi=z_hi, progress=progress,
-                                                         **model)
+            logodds, observed, report = map_logodds_slabs(source, geometry, z_lo=z_lo, z_hi=z_hi, progress=progress,
+                                                          n_slabs=_slabs(params),
+                                                          ground_end=params.ground_end == "visit", **model)
         else:
             logodds, observed, report = map_logodds(source, geometry, variant=params.variant, progress=progress,
                                                     **model)

@@ -1,0 +1,244 @@
+"""Column free space: the band split into height slabs, a cell as free as its most occupied slab.
+
+Band free space (:mod:`stages.grid.band`) lets a ray that passes over a kitchen island at 1.0 m clear
+the island's cell, since 1.0 m is inside a 0.1 … 1.2 m band: one pass at one height says nothing about
+the slab below it. Here the band is split into ``n_slabs`` slabs of equal height; each keeps its own
+visit / occupied counters (or log-odds), a ray cell updating the slabs its 3D segment crosses there and
+an end point the slab of its height (:mod:`stages.grid._slab_kernels`). A 2D cell then takes the state
+of its **most occupied observed slab** (OctoMap's projected map, octomap_server's rule: occupied if any
+slab is, free if an observed slab is free and none is occupied, else unknown): passes over the island
+top no longer outvote the top's own hits below them.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..model import GROUND, IGNORED, CounterGrid, GridGeometry, PointMap
+from ..progress import ProgressCallback, tracked
+from ._counter_kernels import END_VISIT, RAY_HIT, RAY_PASS
+from ._slab_kernels import slab_cast_parallel, slab_logodds_kernel
+from .band import _cloud_beams_3d, _continuous
+from .counters import default_threads
+from .geometry import MAX_CELLS
+
+#: the most (slab, cell) pairs of one slab state (int32 counters and stamps: 16 bytes each per thread)
+MAX_SLAB_CELLS = 64_000_000
+
+
+def _check(geometry: GridGeometry, z_lo: float, z_hi: float, n_slabs: int) -> None:
+    if not z_lo < z_hi:
+        raise ValueError(f"the band must have z_lo < z_hi (got {z_lo}, {z_hi})")
+    if n_slabs < 1:
+        raise ValueError(f"n_slabs must be >= 1 (got {n_slabs})")
+    if geometry.width * geometry.height > MAX_CELLS or geometry.width * geometry.height * n_slabs > MAX_SLAB_CELLS:
+        raise ValueError(f"grid of {geometry.width}x{geometry.height} cells x {n_slabs} slabs is too large "
+                         f"(max {MAX_SLAB_CELLS} slab cells)")
+
+
+def column_counters(visit: np.ndarray, occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell, the counters of its most occupied visited slab (ties: the most visited).
+
+    Parameters
+    ----------
+    visit, occupied : (S, H, W) int
+        Per-slab counters.
+
+    Returns
+    -------
+    visit, occupied : (H, W) int32
+        The chosen slab's counters; 0 / 0 where no slab was visited.
+
+    Examples
+    --------
+    >>> v = np.array([[[4]], [[10]]]); o = np.array([[[2]], [[0]]])
+    >>> [a.item() for a in column_counters(v, o)]
+    [4, 2]
+    """
+    ratio = np.where(visit > 0, occupied / np.maximum(visit, 1), -1.0)
+    key = ratio * 1e9 + np.minimum(visit, 10 ** 8) / 10.0  # ratio first, then visits
+    pick = np.argmax(key, axis=0)[None]
+    return (np.take_along_axis(visit, pick, 0)[0].astype(np.int32),
+            np.take_along_axis(occupied, pick, 0)[0].astype(np.int32))
+
+
+def column_logodds(logodds: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell, the log-odds of its most occupied observed slab.
+
+    Parameters
+    ----------
+    logodds : (S, H, W) float
+        Per-slab log-odds.
+    observed : (S, H, W) bool
+        Slabs ever updated.
+
+    Returns
+    -------
+    logodds : (H, W) float64
+        The highest log-odds among the observed slabs (0 where none is).
+    observed : (H, W) bool
+        Cells with an observed slab.
+    """
+    known = observed.any(axis=0)
+    return np.where(known, np.where(observed, logodds, -np.inf).max(axis=0), 0.0), known
+
+
+def count_observations_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z_hi: float, n_slabs: int,
+                             local: bool = True, ground_rays: bool = True, threads: int | None = None,
+                             progress: ProgressCallback | None = None,
+                             ground_end: bool = True) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Per-slab :func:`~stages.grid.count_observations` of a z-up cloud.
+
+    Parameters
+    ----------
+    cloud : PointMap
+        A z-up cloud.
+    geometry : GridGeometry
+        The grid.
+    z_lo, z_hi : float
+        The band, map z (:func:`~stages.grid.band.band_limits`).
+    n_slabs : int
+        Slabs of equal height the band is split into (1: band free space).
+    local, ground_rays, threads, progress
+        As :func:`~stages.grid.count_observations`.
+    ground_end : bool
+        A ground point's end cell gets a visit in the bottom slab (True, as band free space), or only
+        where its segment crosses the band over it, like the ray's other cells (False: a floor point at
+        the foot of a wall, in the wall's cell, does not clear it).
+
+    Returns
+    -------
+    visit, occupied : (n_slabs, H, W) int32
+        Per-slab votes (:func:`column_counters` makes a 2D grid of them).
+    report : dict
+        ``rays``, ``skipped_outside``, ``grid``, ``slabs``, ``band_cells`` (slab visits of ray cells, end
+        cells excluded) and ``off_band_cells``.
+    """
+    _check(geometry, z_lo, z_hi, n_slabs)
+    cls = cloud.point_class[cloud.obs_point]
+    cells = geometry.cell_of(cloud.points[:, :2])[cloud.obs_point]
+    inside = geometry.inside(cells)
+    keep = inside & (cls != IGNORED)
+    frames = cloud.obs_frame[keep]
+    kind = np.where(cls[keep] == GROUND, RAY_PASS if ground_rays else END_VISIT, RAY_HIT).astype(np.uint8)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(frames, minlength=cloud.n_frames))]).astype(np.int64)
+    origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
+    origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
+    end_cells = np.ascontiguousarray(cells[keep], np.int64)
+    end_cont = np.ascontiguousarray(_continuous(geometry, cloud.points[cloud.obs_point[keep]]))
+    threads = default_threads() if threads is None else max(1, int(threads))
+    visit = np.zeros((n_slabs, *geometry.shape), np.int32)
+    occupied = np.zeros((n_slabs, *geometry.shape), np.int32)
+    n_in = n_out = 0
+    n_batches = 1 if progress is None else min(50, max(1, cloud.n_frames // 20))
+    bounds = np.linspace(0, cloud.n_frames, n_batches + 1).astype(np.int64)
+    for b in tracked(range(n_batches), total=n_batches, description="ray casting (slabs)", progress=progress):
+        f0, f1 = bounds[b], bounds[b + 1]
+        e0, e1 = indptr[f0], indptr[f1]
+        v, o, a, c = slab_cast_parallel(origin[f0:f1], origin_cont[f0:f1], indptr[f0:f1 + 1] - e0,
+                                        end_cells[e0:e1], end_cont[e0:e1], kind[e0:e1], geometry.width,
+                                        geometry.height, local, z_lo, z_hi, n_slabs,
+                                        max(1, min(threads, int(f1 - f0))), ground_end)
+        visit += v
+        occupied += o
+        n_in += a
+        n_out += c
+    report = {"rays": int(keep.sum()), "skipped_outside": int((~inside & (cls != IGNORED)).sum()),
+              "grid": f"{geometry.width}x{geometry.height}", "slabs": int(n_slabs), "band_cells": n_in,
+              "off_band_cells": n_out}
+    return visit, occupied, report
+
+
+def count_observations_column(cloud: PointMap, geometry: GridGeometry, **kwargs) -> tuple[CounterGrid, dict]:
+    """:func:`count_observations_slabs` made 2D by :func:`column_counters`: a :class:`CounterGrid`.
+
+    Parameters
+    ----------
+    cloud : PointMap
+        A z-up cloud.
+    geometry : GridGeometry
+        The grid.
+    **kwargs
+        As :func:`count_observations_slabs`.
+
+    Returns
+    -------
+    counters : CounterGrid
+        Each cell's most occupied slab's counters.
+    report : dict
+        As :func:`count_observations_slabs`.
+    """
+    visit, occupied, report = count_observations_slabs(cloud, geometry, **kwargs)
+    visit2, occupied2 = column_counters(visit, occupied)
+    return CounterGrid(geometry, visit2, occupied2, cloud.frame_position[:, :2].copy()), report
+
+
+def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z_hi: float, n_slabs: int,
+                      l_occ: float = 1.0, l_free: float = -1.0, l0: float = 0.0, alpha: float = 0.1,
+                      z_max: float = 6.0, clear_range: float | None = None, l_min: float = -2.0,
+                      l_max: float = 3.5, progress: ProgressCallback | None = None, ground_end: bool = True,
+                      per_slab: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
+    """:func:`~stages.grid.map_logodds` of a z-up cloud (ray variant) with column free space.
+
+    Parameters
+    ----------
+    cloud : PointMap
+        A z-up cloud (metres).
+    geometry : GridGeometry
+        The grid.
+    z_lo, z_hi : float
+        The band, map z (:func:`~stages.grid.band.band_limits`).
+    n_slabs : int
+        Slabs of equal height the band is split into.
+    l_occ, l_free, l0, alpha, z_max, clear_range, l_min, l_max, progress
+        As :func:`~stages.grid.map_logodds`.
+    ground_end : bool
+        The end cell of a clearing beam (a ground point, a beam cut at ``clear_range``) is freed in the
+        slab of its height (True), or only where the segment crosses the band over it (False).
+    per_slab : bool
+        Return the ``(n_slabs, H, W)`` state instead of the column (:func:`column_logodds`).
+
+    Returns
+    -------
+    logodds, observed : (H, W) or (n_slabs, H, W)
+        As :func:`~stages.grid.map_logodds`, per cell its most occupied observed slab.
+    report : dict
+        As :func:`~stages.grid.map_logodds`, and ``slabs``.
+    """
+    _check(geometry, z_lo, z_hi, n_slabs)
+    clear = z_max if clear_range is None else clear_range
+    beams = _cloud_beams_3d(cloud, z_max=z_max, clear_range=clear)
+    order = np.argsort(beams["frame"], kind="stable")
+    frame, end, kind = beams["frame"][order], beams["end"][order], beams["kind"][order]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(frame, minlength=cloud.n_frames))]).astype(np.int64)
+    origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
+    origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
+    end_cells = np.ascontiguousarray(geometry.cell_of(end[:, :2]), np.int64)
+    end_cont = np.ascontiguousarray(_continuous(geometry, end))
+    size = geometry.width * geometry.height * n_slabs
+    logodds = np.full(size, l0, np.float64)
+    stamp = np.full(size, -1, np.int64)
+    n_occ = n_free = 0
+    start = time.perf_counter()
+    n_batches = 1 if progress is None else min(50, max(1, cloud.n_frames // 20))
+    bounds = np.linspace(0, cloud.n_frames, n_batches + 1).astype(np.int64)
+    for b in tracked(range(n_batches), total=n_batches, description="log-odds (slabs)", progress=progress):
+        f0, f1 = bounds[b], bounds[b + 1]
+        e0, e1 = indptr[f0], indptr[f1]
+        o, fr = slab_logodds_kernel(origin[f0:f1], origin_cont[f0:f1], indptr[f0:f1 + 1] - e0, end_cells[e0:e1],
+                                    end_cont[e0:e1], kind[e0:e1], logodds, stamp, geometry.width, geometry.height,
+                                    int(f0), float(l_occ - l0), float(l_free - l0),
+                                    float(alpha / 2 / geometry.resolution), float(l_min), float(l_max),
+                                    float(z_lo), float(z_hi), int(n_slabs), bool(ground_end))
+        n_occ += int(o)
+        n_free += int(fr)
+    shape = (n_slabs, *geometry.shape)
+    slab_lo, slab_seen = logodds.reshape(shape), (stamp >= 0).reshape(shape)
+    lo2, observed = (slab_lo, slab_seen) if per_slab else column_logodds(slab_lo, slab_seen)
+    report = {"frames": int(cloud.n_frames), **beams["counts"], "slabs": int(n_slabs), "occupied_updates": n_occ,
+              "free_updates": n_free, "known_cells": int(slab_seen.any(axis=0).sum()),
+              "grid": f"{geometry.width}x{geometry.height}",
+              "fps": round(cloud.n_frames / max(time.perf_counter() - start, 1e-9), 1)}
+    return lo2, observed, report
