@@ -247,6 +247,8 @@ BAD_PARAMS = [
      ["'min_obstacle_height' (2.0) must be < 'max_obstacle_height' (0.5)"]),
     ("height-min-above-default-max", "classify.height", flow("{min_obstacle_height: 3.0}"), None,
      ["'min_obstacle_height' (3.0) must be < 'max_obstacle_height' (2.0)"]),
+    ("height-length-units-invalid", "classify.height", lines(f"length_units: feet  {M}"), "length_units",
+     ["'feet'", "'map' or 'm'"]),
     ("height-unknown-key", "classify.height", lines(f"max_obstacle_hight: 2.0  {M}"), None,
      ["unknown param 'max_obstacle_hight'", "(did you mean 'max_obstacle_height'?)"]),
     # classify.slope
@@ -271,6 +273,8 @@ BAD_PARAMS = [
     ("slope-tolerance-negative", "classify.slope", lines(f"ground_tolerance: -0.1  {M}"), "ground_tolerance",
      ["greater than or equal to 0"]),
     ("slope-floor-nan", "classify.slope", lines(f"floor_height: .nan  {M}"), "floor_height", ["finite number"]),
+    ("slope-length-units-invalid", "classify.slope", lines(f"length_units: feet  {M}"), "length_units",
+     ["'feet'", "'map' or 'm'"]),
     ("slope-unknown-key", "classify.slope", lines(f"normal_tresh_deg: 75.0  {M}"), None,
      ["unknown param 'normal_tresh_deg'", "(did you mean 'normal_thresh_deg'?)"]),
     # post.smooth
