@@ -247,6 +247,15 @@ def test_one_slab_is_band_free_space_and_the_stages_take_column(n_slabs):
         CountersParams(**params, partitions=2)
 
 
+
+def test_too_many_slab_cells_is_refused_naming_band_slabs():
+    cloud = _cloud([(0.0, 1.0)], [(5.0, 0.5, OBSTACLE)], [[0]])
+    big = GridGeometry(-0.5, -0.5, RES, 3000, 3000)  # 9 M cells x 10 slabs
+    with pytest.raises(ValueError, match="band_slabs"):
+        count_observations_slabs(cloud, big, z_lo=0.1, z_hi=1.2, n_slabs=10)
+    with pytest.raises(ValueError, match="band_slabs"):
+        map_logodds_slabs(cloud, big, z_lo=0.1, z_hi=1.2, n_slabs=10)
+
 def test_ground_means_near_the_floor_a_table_top_in_the_band_stays_an_obstacle():
     from pipeline.stages.classify import SlopeParams, run_slope
 

@@ -35,7 +35,7 @@ def _check(geometry: GridGeometry, z_lo: float, z_hi: float, n_slabs: int) -> No
         raise ValueError(f"n_slabs must be >= 1 (got {n_slabs})")
     if geometry.width * geometry.height > MAX_CELLS or geometry.width * geometry.height * n_slabs > MAX_SLAB_CELLS:
         raise ValueError(f"grid of {geometry.width}x{geometry.height} cells x {n_slabs} slabs is too large "
-                         f"(max {MAX_SLAB_CELLS} slab cells)")
+                         f"(max {MAX_SLAB_CELLS} slab cells): lower 'band_slabs' or raise 'resolution'")
 
 
 def column_counters(visit: np.ndarray, occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
