@@ -37,7 +37,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    "config's max_memory, else half the available RAM)")
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: ``cloudgrid --help``'s line for ``batch`` when its parser is not built (the same as batch_cli's)
+BATCH_HELP = "run a batch file: many configs, sequences and parameter grids, on local processes or Dask"
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The command line parser. The ``batch`` command's own parser (and the batch machinery it imports:
+    process pools, Dask hooks, reports) is built only when ``argv`` names that command."""
     parser = argparse.ArgumentParser(prog="cloudgrid", description="Point clouds, depth and scans with "
                                      "poses → 2D occupancy grid maps (ROS map_server / Nav2).")
     parser.add_argument("--version", action="version", version=f"cloudgrid {__version__}")
@@ -100,9 +106,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_demo = sub.add_parser("demo", help="run the embedded default on a generated scene")
     _add_run_options(p_demo)
     p_demo.add_argument("--force", action="store_true", help="recompute every stage")
-    from .batch_cli import add_parser as add_batch_parser
+    command = next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), None)
+    if command == "batch":
+        from .batch_cli import add_parser as add_batch_parser
 
-    add_batch_parser(sub)
+        add_batch_parser(sub)
+    else:  # listed in the help, parsed only when named
+        sub.add_parser("batch", help=BATCH_HELP, add_help=False)
     return parser
 
 
@@ -206,7 +216,7 @@ COMMANDS = {"stages": lambda args: print_stages(args.name, markdown=args.markdow
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()

@@ -150,3 +150,16 @@ def test_open3d_imports_without_its_plotly_viewer():
     record = json.loads(proc.stdout.splitlines()[-1])
     assert record == {"normals": 50, "before": [], "after": True,
                       "draw_plotly": ["open3d.visualization.draw_plotly", True]}
+
+
+def test_batch_help_line_matches_its_parser():
+    """``cloudgrid --help`` lists ``batch`` without building its parser: the line is the real one."""
+    import argparse
+
+    from pipeline.cli import build_parser
+
+    def batch_help(argv: list[str]) -> str:
+        sub = next(a for a in build_parser(argv)._actions if isinstance(a, argparse._SubParsersAction))
+        return next(c.help for c in sub._choices_actions if c.dest == "batch")
+
+    assert batch_help(["--help"]) == batch_help(["batch", "runs.yaml"])

@@ -8,9 +8,9 @@ from typing import Literal
 from pipeline.params import HeightBandParams, StageParams, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.classify.height import class_counts, height_band_classes, point_heights
-from stages.classify.slope import mean_slope_angles, per_frame_slope_angles, slope_angles, slope_classes
 from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
+
+# the library functions are imported inside the run wrappers: listing or validating stages loads none of them
 from stages.transform.observation_range import lengths_in_map_units, metres_per_unit
 
 #: the units of a stage's lengths (issue 10: a monocular map's metres need its scale)
@@ -51,6 +51,8 @@ class HeightParams(HeightBandParams):
 @stage("classify.height", version=1, params=HeightParams, inputs=("cloud",), outputs=("cloud",),
        description="Height band: below min → ground (visits only), between → obstacle, above max → ignored")
 def run_height(inputs: dict, params: HeightParams) -> dict:
+    from stages.classify.height import class_counts, height_band_classes, point_heights
+
     cloud: PointMap = inputs["cloud"]
     _need_ground_frame(cloud)
     band = _in_map_units(cloud, params.length_units, min_obstacle_height=params.min_obstacle_height,
@@ -86,6 +88,9 @@ class SlopeParams(StageParams):
 @stage("classify.slope", version=2, params=SlopeParams, inputs=("cloud",), outputs=("cloud",),
        description="Open3D normals (KD-tree); obstacle points on horizontal surfaces become ground")
 def run_slope(inputs: dict, params: SlopeParams) -> dict:
+    from stages.classify.height import class_counts
+    from stages.classify.slope import mean_slope_angles, per_frame_slope_angles, slope_angles, slope_classes
+
     cloud: PointMap = inputs["cloud"]
     _need_ground_frame(cloud)
     lengths = _in_map_units(cloud, params.length_units, radius=params.radius,

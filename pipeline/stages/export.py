@@ -13,9 +13,9 @@ from pydantic import model_validator
 from pipeline.params import OutputPath, StageParams, param
 from pipeline.registry import stage
 from stages.io.map_thresholds import check_scale_thresholds, check_trinary_thresholds, saver_thresholds
-from stages.io.map_writer import write_map_npz, write_map_server
-from stages.io.png import preview_image, write_png
 from stages.model import CounterGrid, FileSet, TernaryGrid
+
+# the writers are imported inside the run wrappers: listing or validating stages loads none of them
 
 
 class MapServerParams(StageParams):
@@ -46,6 +46,8 @@ class MapServerParams(StageParams):
 @stage("export.map_server", version=2, params=MapServerParams, inputs=("ternary",), outputs=("files",),
        sink=True, description="ROS map_server / Nav2 PGM + YAML (origin = lower-left pixel, rows flipped)")
 def run_map_server(inputs: dict, params: MapServerParams) -> dict:
+    from stages.io.map_writer import write_map_server
+
     ternary: TernaryGrid = inputs["ternary"]
     yaml_path, image_path = write_map_server(ternary, params.path, mode=params.mode, negate=params.negate,
                                              occupied_thresh=params.occupied_thresh,
@@ -63,6 +65,8 @@ class PngParams(StageParams):
 @stage("export.png", version=1, params=PngParams, inputs=("ternary",), outputs=("files",), sink=True,
        description="PNG preview of the ternary map with the trajectory drawn on it")
 def run_png(inputs: dict, params: PngParams) -> dict:
+    from stages.io.png import preview_image, write_png
+
     ternary: TernaryGrid = inputs["ternary"]
     upscale = params.upscale or max(1, min(16, 1000 // max(ternary.geometry.width, ternary.geometry.height)))
     path = write_png(params.path, preview_image(ternary, upscale=upscale, draw_trajectory=params.trajectory))
@@ -77,6 +81,8 @@ class NpzParams(StageParams):
        outputs=("files",), sink=True,
        description="NPZ with visit/occupied counters, p_free, the ternary cells and the grid geometry")
 def run_npz(inputs: dict, params: NpzParams) -> dict:
+    from stages.io.map_writer import write_map_npz
+
     ternary: TernaryGrid = inputs["ternary"]
     counters: CounterGrid | None = inputs.get("counters")
     path = write_map_npz(params.path, ternary, counters)

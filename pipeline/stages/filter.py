@@ -9,8 +9,9 @@ from pydantic import model_validator
 
 from pipeline.params import StageParams, param
 from pipeline.registry import stage
-from stages.filter.points import crop, remove_outliers, voxel_downsample
 from stages.model import PointMap
+
+# the library functions are imported inside the run wrappers: listing or validating stages loads none of them
 
 
 def _need_points(cloud: PointMap) -> None:
@@ -25,6 +26,8 @@ class VoxelParams(StageParams):
 @stage("filter.voxel", version=1, params=VoxelParams, inputs=("cloud",), outputs=("cloud",),
        description="Open3D voxel down-sampling; a merged point keeps the union of its observers")
 def run_voxel(inputs: dict, params: VoxelParams) -> dict:
+    from stages.filter.points import voxel_downsample
+
     _need_points(inputs["cloud"])
     cloud, report = voxel_downsample(inputs["cloud"], params.voxel_size)
     return {"cloud": cloud, "report": report}
@@ -52,6 +55,8 @@ class CropParams(StageParams):
 @stage("filter.crop", version=1, params=CropParams, inputs=("cloud",), outputs=("cloud",),
        description="Keep the points inside a box of the ground frame (x, y) and a height range (z)")
 def run_crop(inputs: dict, params: CropParams) -> dict:
+    from stages.filter.points import crop
+
     cloud: PointMap = inputs["cloud"]
     if cloud.up != "+z":
         raise ValueError(f"cloud is not in the z-up ground frame (up is {cloud.up!r}); "
@@ -74,6 +79,8 @@ class OutlierParams(StageParams):
 @stage("filter.outliers", version=1, params=OutlierParams, inputs=("cloud",), outputs=("cloud",),
        description="Open3D statistical and/or radius outlier removal")
 def run_outliers(inputs: dict, params: OutlierParams) -> dict:
+    from stages.filter.points import remove_outliers
+
     _need_points(inputs["cloud"])
     cloud, report = remove_outliers(inputs["cloud"], **params.model_dump())
     if cloud.n_points == 0:

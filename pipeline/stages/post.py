@@ -11,7 +11,8 @@ from pydantic import model_validator
 from pipeline.params import StageParams, param
 from pipeline.registry import stage
 from stages.model import FREE, OCCUPIED, UNKNOWN, CounterGrid, ProbabilityGrid, TernaryGrid
-from stages.post import canny_boundary, evidence_boundary, free_probability, smooth_counters, ternary_from_p_free
+
+# the library functions are imported inside the run wrappers: listing or validating stages loads none of them
 
 # -- post.probability, post.threshold -------------------------------------------------------------------
 
@@ -23,6 +24,8 @@ class ProbabilityParams(StageParams):
 @stage("post.probability", version=1, params=ProbabilityParams, inputs=("counters",), outputs=("probability",),
        description="p_free = 1 - occupied/visit; cells rays only crossed are free, unvisited unknown")
 def run_probability(inputs: dict, params: ProbabilityParams) -> dict:
+    from stages.post.probability import free_probability
+
     counters: CounterGrid = inputs["counters"]
     p_free = free_probability(counters.visit, counters.occupied, visit_thresh=params.visit_thresh)
     known = np.isfinite(p_free)
@@ -45,6 +48,8 @@ class ThresholdParams(StageParams):
 @stage("post.threshold", version=1, params=ThresholdParams, inputs=("probability",), outputs=("ternary",),
        description="Ternary map from p_free: free >= free_thresh, occupied < occupied_thresh")
 def run_threshold(inputs: dict, params: ThresholdParams) -> dict:
+    from stages.post.probability import ternary_from_p_free
+
     prob: ProbabilityGrid = inputs["probability"]
     cells = ternary_from_p_free(prob.p_free, free_thresh=params.free_thresh,
                                 occupied_thresh=params.occupied_thresh)
@@ -70,6 +75,8 @@ class SmoothParams(StageParams):
 @stage("post.smooth", version=1, params=SmoothParams, inputs=("counters",), outputs=("counters",),
        description="True 2D Gaussian on the (local) visit and occupied counters")
 def run_smooth(inputs: dict, params: SmoothParams) -> dict:
+    from stages.post.smooth import smooth_counters
+
     counters: CounterGrid = inputs["counters"]
     visit, occupied = smooth_counters(counters.visit, counters.occupied, kernel_size=params.kernel_size,
                                       sigma=params.sigma)
@@ -91,6 +98,8 @@ class BoundaryParams(StageParams):
        outputs=("ternary",),
        description="Recover obstacles at map borders: Canny edges (source) or evidence-backed borders")
 def run_boundary(inputs: dict, params: BoundaryParams) -> dict:
+    from stages.post.boundary import canny_boundary, evidence_boundary
+
     ternary: TernaryGrid = inputs["ternary"]
     if params.method == "canny":
         edges = canny_boundary(ternary.cells, low=params.low)

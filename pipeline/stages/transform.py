@@ -11,12 +11,9 @@ from pydantic import model_validator
 from pipeline.params import HeightBandParams, InputPath, StageParams, UpAxis, Vector3, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.io.trajectory import read_gravity_down
 from stages.model import DepthFrames, PointMap
-from stages.transform.depth_scan import depth_to_scans
-from stages.transform.floor import align_floor
-from stages.transform.frames import to_ground_frame
-from stages.transform.similarity import align_to_trajectory, read_ground_truth
+
+# the library functions are imported inside the run wrappers: listing or validating stages loads none of them
 
 # -- transform.ground_frame ------------------------------------------------------------------------------
 
@@ -30,6 +27,8 @@ class GroundFrameParams(StageParams):
 @stage("transform.ground_frame", version=1, params=GroundFrameParams, inputs=("cloud",), outputs=("cloud",),
        description="Rotate a fixed up axis to +z (map x = world x) and scale; the ground is then x-y")
 def run_ground_frame(inputs: dict, params: GroundFrameParams) -> dict:
+    from stages.transform.frames import to_ground_frame
+
     cloud: PointMap = inputs["cloud"]
     if cloud.up == "+z" and params.up == "auto" and params.scale == 1.0:
         return {"cloud": cloud}
@@ -75,6 +74,9 @@ class AlignFloorParams(StageParams):
 @stage("transform.align_floor", version=1, params=AlignFloorParams, inputs=("cloud",), outputs=("cloud",),
        description="Level the map on its floor (Open3D RANSAC plane, or a gravity vector): up = +z, floor z = 0")
 def run_align_floor(inputs: dict, params: AlignFloorParams) -> dict:
+    from stages.io.trajectory import read_gravity_down
+    from stages.transform.floor import align_floor
+
     cloud: PointMap = inputs["cloud"]
     if cloud.n_points < 3:
         raise ValueError("cloud has fewer than 3 points (empty cloud?)")
@@ -112,6 +114,8 @@ class AlignTrajectoryParams(StageParams):
        description="Similarity (Umeyama: scale, rotation, translation) from the frames to ground-truth poses "
                    "matched by timestamp; maps the whole cloud into the ground-truth frame")
 def run_align_trajectory(inputs: dict, params: AlignTrajectoryParams) -> dict:
+    from stages.transform.similarity import align_to_trajectory, read_ground_truth
+
     cloud: PointMap = inputs["cloud"]
     if cloud.n_frames < 3:
         raise ValueError(f"the cloud has {cloud.n_frames} frames (need 3)")
@@ -180,6 +184,8 @@ class DepthToScanParams(HeightBandParams):
 @stage("transform.depth_to_scan", version=1, params=DepthToScanParams, inputs=("depth",), outputs=("scans",),
        description="Depth images → laser scans (depthimage_to_laserscan rows, or a height band)")
 def run_depth_to_scan(inputs: dict, params: DepthToScanParams) -> dict:
+    from stages.transform.depth_scan import depth_to_scans
+
     frames: DepthFrames = inputs["depth"]
     with progress_callback() as progress:
         scans, report = depth_to_scans(
