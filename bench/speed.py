@@ -7,9 +7,8 @@ kernels (global / local, 1 and 2 threads) run on the yardstick's W1 / W2 rays in
 round against its C -O3 kernels (``bench_raycast.impl_c``, called, not copied); each figure is the median
 over ``--reps`` rounds of project time / C time (< 1: faster than C). Peak memory of each W1 kernel run is
 measured in a child process (the growth of the peak RSS, VmHWM, over the run: the state it allocates and its
-temporaries). End to end: whole-process
-runs with ``farm-bench`` (median of ``--reps``), or ``time.perf_counter`` around ``subprocess.run`` when
-``farm-bench`` is absent.
+temporaries). End to end: the whole-process
+rows of ``bench/end_to_end.py`` (``farm-bench``, median of ``--reps``, wall and CPU seconds).
 """
 
 from __future__ import annotations
@@ -17,11 +16,9 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import shutil
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -114,43 +111,12 @@ def peak_memory(bench: Path, quick: bool) -> dict[str, float]:
     return out
 
 
-def whole_process(cmd: list[str], reps: int, env: dict) -> float:
-    """Median wall seconds of ``reps`` whole-process runs of ``cmd``."""
-    if shutil.which("farm-bench"):
-        res = subprocess.run(["farm-bench", "-n", str(reps), "--timeout", "600", "--", *cmd], capture_output=True,
-                             text=True, env=env, cwd=ROOT)
-        for line in res.stdout.splitlines():
-            if line.strip().startswith("A wall s"):
-                return float(line.split()[4])  # min, MEDIAN, max
-        raise RuntimeError(f"farm-bench output not understood:\n{res.stdout}\n{res.stderr}")
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        subprocess.run(cmd, capture_output=True, env=env, cwd=ROOT, check=True)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+def end_to_end(reps: int) -> dict[str, tuple[float, float]]:
+    """The whole-process rows of ``bench/end_to_end.py`` (``--help``, ``stages``, ``validate``, KITTI 00 cold /
+    first-ever / cached, the 10 CARMEN logs): name → (median wall s, median cpu s)."""
+    from end_to_end import whole_process_table
 
-
-def end_to_end(reps: int) -> dict[str, float]:
-    cli = str(ROOT / ".venv" / "bin" / "cloudgrid")
-    env = dict(os.environ)
-    out = {}
-    out["cloudgrid stages"] = whole_process([cli, "stages"], reps, env)
-    out["cloudgrid validate configs/kitti00.yaml"] = whole_process([cli, "validate", "configs/kitti00.yaml"], reps, env)
-    with tempfile.TemporaryDirectory() as tmp:
-        env_cold = {**env, "CLOUDGRID_CACHE_DIR": tmp}
-        out["KITTI 00 cold (cache empty, JIT cached)"] = whole_process(
-            ["sh", "-c", f"rm -rf {tmp}/* && {cli} run configs/kitti00.yaml --set output_dir={tmp}/out"], reps,
-            env_cold)
-        jit = f"{tmp}/numba"
-        out["KITTI 00 first-ever (cache and numba cache empty)"] = whole_process(
-            ["sh", "-c", f"rm -rf {tmp}/* && NUMBA_CACHE_DIR={jit} {cli} run configs/kitti00.yaml "
-                         f"--set output_dir={tmp}/out"], reps, env_cold)
-        out["KITTI 00 cached"] = whole_process([cli, "run", "configs/kitti00.yaml", "--set", f"output_dir={tmp}/out"],
-                                               reps, env_cold)
-    for name, t in out.items():
-        print(f"  {name:<45} {t:.2f} s (median of {reps})", flush=True)
-    return out
+    return whole_process_table(reps)
 
 
 def main() -> None:
