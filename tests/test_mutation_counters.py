@@ -163,3 +163,14 @@ def test_counter_buffers_keep_counts_past_16_bits(local: bool) -> None:
     assert got_occupied.tolist() == [[0, 1, 3], [3, 4, 5]]
     buffers.clear()
     assert not buffers.counters()[0].any() and not buffers.counters()[1].any()
+
+
+def test_counter_buffers_of_one_chunk_cast_into_chunk_zero() -> None:
+    # the online mapper's buffers: one chunk, kept between keyframes; a cast and set_counters use chunk 0
+    buffers = CounterBuffers(3, 1, True)
+    buffers.cast(*_args([(2, 0)], [RAY_HIT]), 0, 1)
+    buffers.cast(*_args([(1, 0)], [RAY_PASS]), 0, 1)
+    visit, occupied = buffers.counters()
+    assert visit.tolist() == [[2, 2, 1]] and occupied.tolist() == [[0, 0, 1]]
+    buffers.set_counters(np.array([[70000, 0, 1]]), np.array([[1, 0, 0]]))
+    assert buffers.counters()[0].tolist() == [[70000, 0, 1]] and buffers.counters()[1].tolist() == [[1, 0, 0]]
