@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/speed.py [--reps 5] [--quick] [--yardstick ../shared/bench] [--no-e2e]
 
-Kernels: the project's log-odds (``half_alpha_cells=0``, packed float32, 1 and 2 threads) and counter
+Kernels: the project's log-odds (``half_alpha_cells=0``, the default model in the compact 2-byte grid that
+``map_logodds`` uses for it, 1 and 2 threads) and counter
 kernels (global / local, 1 and 2 threads) run on the yardstick's W1 / W2 rays in this process, round by
 round against its C -O3 kernels (``bench_raycast.impl_c``, called, not copied); each figure is the median
 over ``--reps`` rounds of project time / C time (< 1: faster than C). Peak memory of each W1 kernel run is
@@ -34,18 +35,23 @@ def rays(w):
     return origin, np.arange(w.K + 1, dtype=np.int64) * w.N, ends, np.zeros(len(ends), np.uint8)
 
 
+#: the log-odds model of the kernel runs: grid.logodds's defaults (map_logodds keeps it in a compact grid)
+LOGODDS_MODEL = {"l0": 0.0, "l_occ": 1.0, "l_free": -1.0, "l_min": -2.0, "l_max": 3.5}
+
+
 def project_kernel(w, what: str, threads: int):
     """A callable running the project's kernel ``what`` (logodds / global / local) on workload ``w``."""
-    from stages.grid import cast_counters, cast_logodds, new_state
+    from stages.grid import cast_counters
+    from stages.grid.logodds_compact import CompactGrid, cast_logodds_compact, logodds_table
     from stages.model import GridGeometry
 
     origin, indptr, ends, kind = rays(w)
     geometry = GridGeometry(0.0, 0.0, w.res, w.W, w.H)
+    table = logodds_table(**LOGODDS_MODEL)  # what map_logodds casts this model into
 
     def logodds():
-        lo, stamp, cast = new_state(geometry, 0.0, layout="packed32")
-        cast_logodds(origin, indptr, ends, kind, logodds=lo, stamp=stamp, cast=cast, half_alpha_cells=0.0,
-                     threads=threads)
+        grid = CompactGrid(geometry, table)  # allocated inside the timing (the C kernel's buffers are not)
+        cast_logodds_compact(origin, indptr, ends, kind, grid, half_alpha_cells=0.0, threads=threads)
 
     def counters():
         cast_counters(origin, indptr, ends, kind, width=w.W, height=w.H, local=what == "local", threads=threads)

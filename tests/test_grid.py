@@ -178,3 +178,18 @@ def test_counts_past_65535_carry_exactly(local, threads):
     visit, occupied = cast_counters(origins, indptr, ends, np.zeros(n, np.uint8), width=5, height=2, local=local,
                                     threads=threads)
     assert (visit[0, :4] == n).all() and visit[0, 4] == 0 and occupied[0, 3] == n
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_steep_counts_past_65535_carry_exactly(threads):
+    # steep rays count in the transposed buffer, added back in tiles (_add_counts): its overflow carry too,
+    # on a grid that is no multiple of the 64-cell tiles
+    n = 70_000
+    origins = np.array([[1, 0], [0, 0]])
+    ends = np.concatenate([np.tile([[1, 66]], (n, 1)), [[69, 1]]])  # n steep rays in frame 0, one shallow ray
+    visit, occupied = cast_counters(origins, np.array([0, n, n + 1]), ends, np.zeros(n + 1, np.uint8), width=70,
+                                    height=67, local=False, threads=threads)
+    expected, expected_occupied = reference_counters([(1, 0)], [[(1, 66, RAY_HIT)]], 70, 67, False)
+    shallow, shallow_occupied = reference_counters([(0, 0)], [[(69, 1, RAY_HIT)]], 70, 67, False)
+    assert np.array_equal(visit, expected * n + shallow) and visit[0, 1] == n + 1
+    assert np.array_equal(occupied, expected_occupied * n + shallow_occupied)

@@ -15,6 +15,7 @@ import stages.grid.logodds as logodds_module
 from pipeline.runner import run
 from stages.grid import cast_logodds, new_state
 from stages.grid._logodds_reference import reference_logodds_kernel
+from stages.grid.logodds_compact import CompactGrid, cast_logodds_compact, logodds_table
 from stages.grid.logodds_state import exact_in_float32
 from stages.model import GridGeometry
 
@@ -98,6 +99,83 @@ def test_row_bands_tile_to_the_whole_map():
     assert np.array_equal(got, ref) and tuple(totals) == ref_counts
 
 
+COMPACT_MODEL = {"l_occ": 0.85, "l_free": -0.4, "l0": 0.1, "l_min": -1.0, "l_max": 1.8}  # 44 values, not dyadic
+
+
+def compact_cast(frames, geometry, half_alpha, threads=1, model=COMPACT_MODEL, batches=((0, None),), **kw):
+    """Cast ``frames`` into a new compact grid in the given frame ranges (frame offsets); counts summed."""
+    grid = CompactGrid(geometry, logodds_table(**model))
+    origins, indptr, ends, kinds = frames
+    totals = np.zeros(2, int)
+    for f0, f1 in batches:
+        f1 = len(origins) if f1 is None else f1
+        e = slice(indptr[f0], indptr[f1])
+        totals += cast_logodds_compact(origins[f0:f1], indptr[f0:f1 + 1] - indptr[f0], ends[e], kinds[e], grid,
+                                       frame_offset=f0, half_alpha_cells=half_alpha,
+                                       threads=threads, **kw)
+    return grid, tuple(totals)
+
+
+def test_logodds_table_holds_every_reachable_value_and_its_updates():
+    values, occ_next, free_next = logodds_table(0.0, 1.0, -1.0, -2.0, 3.5)
+    assert sorted(set(values.tolist())) == [x / 2 for x in range(-4, 8)] and values[0] == values[1] == 0.0
+    values, occ_next, free_next = logodds_table(**COMPACT_MODEL)
+    d_occ, d_free = 0.85 - 0.1, -0.4 - 0.1
+    for i, v in enumerate(values):
+        assert values[occ_next[i]] == min(max(v + d_occ, -1.0), 1.8)
+        assert values[free_next[i]] == min(max(v + d_free, -1.0), 1.8)
+    assert len(set(values[1:].tolist())) == len(values) - 1 == 44  # one index per value (index 0: never updated)
+    assert logodds_table(0.0, 1.0, -0.4, -2.0, 3.5) is None  # roundings differ by path: too many values
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_compact_grid_equals_the_reference_for_every_thread_count(seed):
+    rng = np.random.default_rng(20 + seed)
+    for _ in range(25):
+        w, h = int(rng.integers(3, 45)), int(rng.integers(3, 45))
+        geometry = GridGeometry(0.0, 0.0, 1.0, w, h)
+        frames = random_frames(rng, w, h)
+        half_alpha = float(rng.choice([0.0, 0.3, 0.5, 1.0, 1.5, 2.7]))
+        (ref, ref_stamp, _), ref_counts = run_reference(frames, geometry, half_alpha, COMPACT_MODEL)
+        for threads in (1, 2, 3):
+            grid, counts = compact_cast(frames, geometry, half_alpha, threads)
+            assert np.array_equal(grid.logodds(), ref) and np.array_equal(grid.observed(), ref_stamp >= 0)
+            assert counts == ref_counts
+
+
+def test_compact_stamps_are_cleared_every_255_frames_and_at_each_call():
+    geometry = GridGeometry(0.0, 0.0, 1.0, 6, 2)
+    # frame 0 and frame 255 free the same cells; the 254 frames between see nothing: a stamp kept from
+    # frame 0 would read as "updated in this frame" at frame 255 (255 stamps) and block its update
+    origins = np.zeros((256, 2), np.int64)
+    indptr = np.concatenate([[0], np.full(255, 1), [2]])
+    frames = (origins, indptr, np.array([[5, 0], [5, 0]]), np.array([1, 1], np.uint8))
+    (ref, _, _), ref_counts = run_reference(frames, geometry, 0.0, COMPACT_MODEL)
+    assert ref_counts == (0, 12)
+    for threads in (1, 2):
+        for batches in (((0, None),), ((0, 100), (100, 255), (255, None))):
+            grid, counts = compact_cast(frames, geometry, 0.0, threads, batches=batches)
+            assert np.array_equal(grid.logodds(), ref) and counts == ref_counts
+    # two calls whose frames lie 255 apart (offsets 45 and 300): cleared at the start of the second call
+    one = (np.zeros((1, 2), np.int64), np.array([0, 1]), np.array([[5, 0]]), np.array([1], np.uint8))
+    grid = CompactGrid(geometry, logodds_table(**COMPACT_MODEL))
+    counts = [cast_logodds_compact(*one, grid, frame_offset=offset, half_alpha_cells=0.0) for offset in (45, 300)]
+    assert counts == [(0, 6), (0, 6)] and np.allclose(grid.logodds()[0], 0.1 + 2 * (-0.4 - 0.1))
+
+
+def test_compact_rows_tile_to_the_whole_map():
+    rng = np.random.default_rng(5)
+    geometry = GridGeometry(0.0, 0.0, 1.0, 40, 37)
+    frames = random_frames(rng, 40, 37)
+    (ref, _, _), ref_counts = run_reference(frames, geometry, 1.0, COMPACT_MODEL)
+    grid = CompactGrid(geometry, logodds_table(**COMPACT_MODEL))
+    totals = np.zeros(2, int)
+    for lo, hi in ((0, 5), (5, 20), (20, 37)):
+        totals += cast_logodds_compact(*frames, grid, half_alpha_cells=1.0, rows=(lo, hi),
+                                       cast=np.full(geometry.shape, -1, np.int32))
+    assert np.array_equal(grid.logodds(), ref) and tuple(totals) == ref_counts
+
+
 def test_float32_exactness_rule():
     assert exact_in_float32(0.0, 1.0, -1.0, -2.0, 3.5)
     assert not exact_in_float32(0.0, 0.85, -0.4, -2.0, 3.5)  # the demo's and CARMEN's models: float64 is used
@@ -108,6 +186,7 @@ def map_with_reference(monkeypatch, config, overrides=()):
     """Run ``config`` twice, with the new kernel and with today's; return the two RunResults."""
     new = run(config, overrides=overrides, use_cache=False)
     with monkeypatch.context() as m:
+        m.setattr(logodds_module, "logodds_table", lambda *model: None)  # no compact grid
         m.setattr(logodds_module, "cast_logodds", reference_cast)
         real_state = logodds_module.new_state
         m.setattr(logodds_module, "new_state", lambda geometry, l0, layout="separate": real_state(geometry, l0))
@@ -126,8 +205,11 @@ def assert_same_logodds_maps(new, old):
             assert np.array_equal(new[record.name]["ternary"].cells, old[record.name]["ternary"].cells)
 
 
-def test_demo_scene_maps_are_identical(monkeypatch, tmp_path):
-    new, old = map_with_reference(monkeypatch, str(ROOT / "pipeline" / "demo.yaml"), (f"output_dir={tmp_path}",))
+@pytest.mark.parametrize("model", [(), ("depth.logodds.l_occ=1.0", "depth.logodds.l_free=-1.0")],
+                         ids=["demo model (packed float64)", "default model (compact grid)"])
+def test_demo_scene_maps_are_identical(monkeypatch, tmp_path, model):
+    new, old = map_with_reference(monkeypatch, str(ROOT / "pipeline" / "demo.yaml"),
+                                  (f"output_dir={tmp_path}", *model))
     assert_same_logodds_maps(new, old)
 
 

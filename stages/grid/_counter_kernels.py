@@ -94,14 +94,19 @@ def _flush(bits, touched, n_touched, counts, over, table, carry):
 @numba.njit(cache=True, nogil=True)
 def _walk_bits(bits, touched, n_touched, i, n, major_step, minor_step, d_major, d_minor):
     """Set the bits of ``n`` cells of a Bresenham walk over flat indices (no branch per cell)."""
-    err = 0
+    # the error kept in [-d_major, d_major): a minor step when it reaches 0, selected without a branch
+    err = -d_major
+    two_minor = 2 * d_minor
+    step_err = 2 * d_minor - 2 * d_major
+    both = major_step + minor_step
     for _ in range(n):
-        bits[i >> 6] |= np.uint64(1) << np.uint64(i & 63)
-        i += major_step
-        err += 2 * d_minor
-        if err >= d_major:
-            i += minor_step
-            err -= 2 * d_major
+        u = np.uint64(i)  # unsigned: no wrap-around fix-up per access
+        bits[u >> np.uint64(6)] |= np.uint64(1) << (u & np.uint64(63))
+        a = err + two_minor
+        b = err + step_err  # both candidates from err: a two-instruction dependency (add, cmov) per cell
+        step = a >= 0
+        err = b if step else a
+        i += both if step else major_step
     return n_touched
 
 
@@ -119,14 +124,18 @@ def _flush_box(bits, x_lo, x_hi, y_lo, y_hi, width, counts, over, table):
 @numba.njit(cache=True, nogil=True)
 def _walk_counts(counts, over, i, n, major_step, minor_step, d_major, d_minor):
     """Add one to ``n`` cells of a Bresenham walk over flat indices."""
-    err = 0
+    # as _walk_bits: the minor step selected without a branch
+    err = -d_major
+    two_minor = 2 * d_minor
+    step_err = 2 * d_minor - 2 * d_major
+    both = major_step + minor_step
     for _ in range(n):
-        _bump(counts, over, i)
-        i += major_step
-        err += 2 * d_minor
-        if err >= d_major:
-            i += minor_step
-            err -= 2 * d_major
+        _bump(counts, over, np.uint64(i))
+        a = err + two_minor
+        b = err + step_err  # both candidates from err: a two-instruction dependency (add, cmov) per cell
+        step = a >= 0
+        err = b if step else a
+        i += both if step else major_step
 
 
 @numba.njit(cache=True, nogil=True)
@@ -246,6 +255,24 @@ def _cast_parallel(origin_cells, indptr, end_cells, end_kind, width, height, loc
                          over_t[c], occupied[c], seen[c], seen_touched[c], hit[c], hit_touched[c])
 
 
+@numba.njit(cache=True, nogil=True)
+def _add_counts(out, visit, over, visit_t, over_t, width, height, carry, first):
+    """``out`` (row-major int32) += (``=`` when ``first``) the row-major and transposed counts (+ 65536 · overflow).
+
+    In 64 × 64 tiles, so that the transposed buffer is read a cache line at a time.
+    """
+    for y0 in range(0, height, 64):
+        for x0 in range(0, width, 64):
+            for y in range(y0, min(y0 + 64, height)):
+                for x in range(x0, min(x0 + 64, width)):
+                    i = y * width + x
+                    j = x * height + y
+                    v = np.int32(visit[i]) + np.int32(visit_t[j])
+                    if carry:
+                        v += (over[i] + over_t[j]) * _WRAP
+                    out[i] = v if first else out[i] + v
+
+
 def _total(visit16: np.ndarray, over: np.ndarray) -> np.ndarray:
     total = visit16.astype(np.int32)
     if over.any():
@@ -287,14 +314,23 @@ class CounterBuffers:
                        self.over, self.visit_t, self.over_t, self.occupied, self.seen, self.seen_touched, self.hit,
                        self.hit_touched)
 
-    def counters(self) -> tuple[np.ndarray, np.ndarray]:
-        """Return (visit, occupied) as (height, width) int32, summed over the chunks."""
+    def counters(self, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Return (visit, occupied) as (height, width) int32, summed over the chunks.
+
+        With ``copy=False`` and one chunk, ``occupied`` is a view of the buffer (for a last call).
+        """
         h, w = self.height, self.width
-        visit = np.zeros((h, w), np.int32)
-        for c in range(len(self.visit)):
-            visit += _total(self.visit[c], self.over[c]).reshape(h, w)
-            if not self.local:
-                visit += _total(self.visit_t[c], self.over_t[c]).reshape(w, h).T
+        if self.local:
+            visit = np.zeros((h, w), np.int32)
+            for c in range(len(self.visit)):
+                visit += _total(self.visit[c], self.over[c]).reshape(h, w)
+        else:
+            visit = np.empty((h, w), np.int32)
+            for c in range(len(self.visit)):
+                _add_counts(visit.reshape(-1), self.visit[c], self.over[c], self.visit_t[c], self.over_t[c], w, h,
+                            bool(self.over[c].any() or self.over_t[c].any()), c == 0)
+        if not copy and len(self.occupied) == 1:
+            return visit, self.occupied[0].reshape(h, w)
         return visit, self.occupied.sum(axis=0, dtype=np.int32).reshape(h, w)
 
     def set_counters(self, visit: np.ndarray, occupied: np.ndarray) -> None:
@@ -319,4 +355,4 @@ def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, 
     """
     buffers = CounterBuffers(width, height, local, chunks=n_chunks)
     buffers.cast_parallel(origin_cells, indptr, end_cells, end_kind)
-    return buffers.counters()
+    return buffers.counters(copy=False)

@@ -1,11 +1,18 @@
 """The ray log-odds kernel: every beam traced on the grid, no per-cell division or square root.
 
-Per beam, once: the Bresenham set-up, the squared-distance thresholds that reproduce the reference's
-``sqrt(d) < zc - α/2`` / ``|sqrt(d) - zc| <= α/2`` tests exactly (found with a few square roots per ray),
-the index along the major axis where free turns into occupied, and the clipping of the line to the grid
-and to a row band (one division per bound). Per cell: one stamp test, an add, a clamp and the incremental
-Bresenham error. The grid is one buffer of (value, stamp) pairs (:func:`stages.grid.new_state`).
-The replaced kernel is :mod:`stages.grid._logodds_reference`, the tests' reference.
+Per beam, once: the Bresenham set-up (walked from the sensor's cell), the squared-distance thresholds that
+reproduce the reference's ``sqrt(d) < zc - α/2`` / ``|sqrt(d) - zc| <= α/2`` tests exactly (found with a
+few square roots per ray; none when α = 0), the number of free cells from the sensor, and, only for a line
+that leaves the grid or the row band, its clipping (one division per bound). Per cell: one stamp test, the
+update and the incremental Bresenham error, without a branch on the cell's contents. Two representations
+share the geometry: a packed (value, stamp) grid (:func:`stages.grid.new_state`, this module) and the
+compact table grid (:mod:`stages.grid._logodds_compact`). The replaced kernel is
+:mod:`stages.grid._logodds_reference`, the tests' reference.
+
+The reference draws a line from its left end (the end with the lower major coordinate): cell ``t`` of it
+has the minor offset ``(2 ddy t + ddx) // (2 ddx)``. Walked from the sensor, ``t`` steps away, the offset
+is ``(e0 + 2 ddy t) // (2 ddx)`` with ``e0 = ddx`` when the sensor is the left end and ``ddx - 1`` when it
+is the right end, so the same incremental rule (``e += 2 ddy``; step when ``e >= 2 ddx``) walks either way.
 """
 
 from __future__ import annotations
@@ -54,33 +61,52 @@ def trace_flags(indptr, end_cells, end_kind, cast, frame_offset):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _first_step(k, ddx, ddy):
-    """The first step ``t >= 0`` of a line (major run ``ddx``, minor run ``ddy``) whose minor offset is >= ``k``."""
-    if k <= 0:
-        return 0
-    if ddy == 0:
-        return 1 << 40
-    return (2 * ddx * k - ddx + 2 * ddy - 1) // (2 * ddy)
+def _setup(ox, oy, ex, ey):
+    """The reference's line from the sensor cell ``(ox, oy)`` to ``(ex, ey)``, set up to be walked from the sensor.
+
+    Returns steep, the sensor's major and minor coordinates, the major and minor directions towards the
+    end, ``ddx``, ``ddy`` and the error ``e0`` at the sensor (see the module's docstring).
+    """
+    dx = ex - ox
+    dy = ey - oy
+    steep = abs(dy) > abs(dx)
+    if steep:
+        oa, om, da, dm = oy, ox, dy, dx
+    else:
+        oa, om, da, dm = ox, oy, dx, dy
+    ddx = abs(da)
+    sa = 1 if da >= 0 else -1
+    sm = 1 if dm >= 0 else -1
+    return steep, oa, om, sa, sm, ddx, abs(dm), ddx if da >= 0 else ddx - 1
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _clip_minor(a_lo, a_hi, ax0, ay0, ddx, ddy, ystep, m_lo, m_hi):
-    """Narrow the major range ``[a_lo, a_hi]`` to the cells whose minor coordinate lies in ``[m_lo, m_hi]``.
+def _first_step(k, e0, two_dx, two_dy):
+    """The fewest steps from the sensor after which the minor offset ``(e0 + two_dy t) // two_dx`` is >= ``k``."""
+    if k <= 0:
+        return 0
+    if two_dy == 0:
+        return 1 << 40
+    return (two_dx * k - e0 + two_dy - 1) // two_dy
 
-    The minor offset ``(2 ddy t + ddx) // (2 ddx)`` never decreases with ``t = a - ax0``: one division per
-    bound and ray, none per cell.
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _clip_steps(t_lo, t_hi, oa, om, sa, sm, e0, two_dx, two_dy, a_lo, a_hi, m_lo, m_hi):
+    """Narrow the steps ``[t_lo, t_hi]`` to the cells with major in ``[a_lo, a_hi]`` and minor in ``[m_lo, m_hi]``.
+
+    The major coordinate is ``oa + sa t``; the minor offset never decreases with ``t``: one division per
+    bound, none per cell.
     """
-    if ystep > 0:
-        k0 = m_lo - ay0
-        k1 = m_hi - ay0
+    if sa > 0:
+        t_lo = max(t_lo, a_lo - oa)
+        t_hi = min(t_hi, a_hi - oa)
     else:
-        k0 = ay0 - m_hi
-        k1 = ay0 - m_lo
-    if k1 < 0 or k0 > ddy:
+        t_lo = max(t_lo, oa - a_hi)
+        t_hi = min(t_hi, oa - a_lo)
+    k0, k1 = (m_lo - om, m_hi - om) if sm > 0 else (om - m_hi, om - m_lo)
+    if k1 < 0 or t_hi < t_lo:
         return 1, 0
-    a_lo = max(a_lo, ax0 + _first_step(k0, ddx, ddy))
-    a_hi = min(a_hi, ax0 + _first_step(k1 + 1, ddx, ddy) - 1)
-    return a_lo, a_hi
+    return max(t_lo, _first_step(k0, e0, two_dx, two_dy)), min(t_hi, _first_step(k1 + 1, e0, two_dx, two_dy) - 1)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -116,6 +142,111 @@ def _occupied_interval(zc, half_alpha):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _dist2(t, e0, two_dx, two_dy):
+    """Squared distance (cells²) from the sensor of the cell ``t`` steps from it."""
+    m = (e0 + two_dy * t) // two_dx
+    return t * t + m * m
+
+
+@numba.njit(cache=True, nogil=True)
+def _free_count(ddx, ddy, e0, half_alpha):
+    """How many cells from the sensor lie nearer than ``zc - α/2`` (the distance grows along the line)."""
+    if ddx == 0:
+        return 0
+    zc = math.sqrt(float(ddx * ddx + ddy * ddy))
+    q_free = _free_threshold(zc, half_alpha)
+    if q_free <= 0:
+        return 0
+    n = min(ddx, int(math.sqrt(float(q_free)) * ddx / zc))
+    while n < ddx and _dist2(n, e0, 2 * ddx, 2 * ddy) < q_free:
+        n += 1
+    while n > 0 and _dist2(n - 1, e0, 2 * ddx, 2 * ddy) >= q_free:
+        n -= 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def free_span(ox, oy, ex, ey, hit, half_alpha, width, row_lo, row_hi):
+    """The free cells of one beam as a walk from the sensor, clipped to the grid's columns and the band's rows.
+
+    The whole line for a no-return; for a return (``hit``) the cells nearer than ``zc - α/2``, the end
+    excluded (all but the end when α = 0: every other cell is nearer). Returns the flat index of the
+    first cell, the number of cells (0: none), the major and minor steps (flat) and the error and its
+    bounds ``2 ddx``, ``2 ddy`` for :func:`walk_packed` / the compact walk.
+    """
+    if max(oy, ey) < row_lo or min(oy, ey) >= row_hi:
+        return 0, 0, 0, 0, 0, 0, 0
+    steep, oa, om, sa, sm, ddx, ddy, e0 = _setup(ox, oy, ex, ey)
+    n = ddx + 1
+    if hit:
+        n = ddx if half_alpha <= 0.0 else _free_count(ddx, ddy, e0, half_alpha)
+    two_dx = 2 * ddx
+    two_dy = 2 * ddy
+    t_lo, t_hi = 0, n - 1
+    if not (0 <= ox < width and row_lo <= oy < row_hi and 0 <= ex < width and row_lo <= ey < row_hi):
+        if steep:  # major = row, minor = column
+            t_lo, t_hi = _clip_steps(t_lo, t_hi, oa, om, sa, sm, e0, two_dx, two_dy, row_lo, row_hi - 1, 0, width - 1)
+        else:
+            t_lo, t_hi = _clip_steps(t_lo, t_hi, oa, om, sa, sm, e0, two_dx, two_dy, 0, width - 1, row_lo, row_hi - 1)
+    if t_hi < t_lo:
+        return 0, 0, 0, 0, 0, 0, 0
+    e = e0
+    m = om
+    if t_lo > 0:
+        num = e0 + two_dy * t_lo
+        m = om + sm * (num // two_dx)
+        e = num % two_dx
+    a = oa + sa * t_lo
+    if steep:
+        return a * width + m, t_hi - t_lo + 1, sa * width, sm, e, two_dx, two_dy
+    return m * width + a, t_hi - t_lo + 1, sa, sm * width, e, two_dx, two_dy
+
+
+@numba.njit(cache=True, nogil=True)
+def occupied_cells(ox, oy, ex, ey, half_alpha, width, height, row_lo, row_hi, out):
+    """The occupied cells of one return in the band (flat indices into ``out``; their number returned).
+
+    Its end cell, and the cells of the line from the sensor to ``end + α/2·u`` within ``α/2`` of the
+    return's distance. ``out`` needs ``2 ceil(α/2) + 6`` entries.
+    """
+    n = 0
+    if 0 <= ex < width and 0 <= ey < height and row_lo <= ey < row_hi:
+        out[0] = ey * width + ex
+        n = 1
+    reach = int(math.ceil(half_alpha)) + 2
+    if half_alpha <= 0.0 or (ex == ox and ey == oy) or ey + reach < row_lo or ey - reach >= row_hi:
+        return n
+    dxf = float(ex - ox)
+    dyf = float(ey - oy)
+    zc = math.sqrt(dxf * dxf + dyf * dyf)
+    q_lo, q_hi = _occupied_interval(zc, half_alpha)
+    x1 = int(math.floor(ex + half_alpha * (dxf / zc) + 0.5))
+    y1 = int(math.floor(ey + half_alpha * (dyf / zc) + 0.5))
+    steep, oa, om, sa, sm, ddx, ddy, e0 = _setup(ox, oy, x1, y1)
+    a_end = ey if steep else ex
+    t_lo, t_hi = _clip_steps(0, ddx, oa, om, sa, sm, e0, 2 * ddx, 2 * ddy, a_end - reach, a_end + reach, -(1 << 40),
+                             1 << 40)
+    if t_hi < t_lo or ddx == 0:
+        return n
+    num = e0 + 2 * ddy * t_lo
+    m = om + sm * (num // (2 * ddx))
+    e = num % (2 * ddx)
+    a = oa + sa * t_lo
+    for _ in range(t_hi - t_lo + 1):
+        cx, cy = (m, a) if steep else (a, m)
+        if (0 <= cx < width and row_lo <= cy < row_hi and 0 <= cy < height and not (cx == ex and cy == ey)
+                and q_lo <= (cx - ox) * (cx - ox) + (cy - oy) * (cy - oy) <= q_hi):
+            out[n] = cy * width + cx
+            n += 1
+        a += sa
+        e += 2 * ddy
+        if e >= 2 * ddx:
+            e -= 2 * ddx
+            m += sm
+    return n
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _touch(val, mark, p, m0, tag2, delta, l_min, l_max):
     """One update of the cell at ``val[p]`` (stamp ``mark[p + m0]``) unless it had one in this frame."""
     if (mark[p + m0] >> 1) == (tag2 >> 1):
@@ -131,153 +262,33 @@ def _touch(val, mark, p, m0, tag2, delta, l_min, l_max):
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk(val, mark, m0, stride, width, a_lo, a_hi, ax0, ay0, ddx, ddy, ystep, steep, tag2, delta, l_min, l_max):
-    """Update the cells ``a_lo..a_hi`` (major axis) of a line: incremental Bresenham error, no division."""
-    if a_hi < a_lo:
-        return 0
-    two_dx = 2 * ddx
-    two_dy = 2 * ddy
-    if ddx > 0:
-        num = two_dy * (a_lo - ax0) + ddx
-        minor = ay0 + ystep * (num // two_dx)
-        rem = num % two_dx
-    else:
-        minor = ay0
-        rem = 0
-    if steep:
-        p = (a_lo * width + minor) * stride
-        major_step = width * stride
-        minor_step = ystep * stride
-    else:
-        p = (minor * width + a_lo) * stride
-        major_step = stride
-        minor_step = ystep * width * stride
+def walk_packed(val, mark, m0, stride, p, count, major, minor, e, two_dx, two_dy, tag2, delta, l_min, l_max):
+    """Update ``count`` cells of a walk (:func:`free_span`) on the packed grid; the number updated."""
+    up = np.int64(p * stride)
+    umajor = major * stride
+    step_p = umajor + minor * stride
     n = 0
     tag = tag2 >> 1
-    for _ in range(a_hi - a_lo + 1):
-        # _touch, written out: a call per cell costs more than the update
-        if (mark[p + m0] >> 1) != tag:
-            mark[p + m0] = tag2
-            value = val[p] + delta
-            if value < l_min:
-                value = l_min
-            elif value > l_max:
-                value = l_max
-            val[p] = value
-            n += 1
-        p += major_step
-        rem += two_dy
-        if rem >= two_dx:
-            rem -= two_dx
-            p += minor_step
-    return n
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _line(x0, y0, x1, y1):
-    """The reference's Bresenham set-up: steep lines swapped, drawn from the left end."""
-    steep = abs(y1 - y0) > abs(x1 - x0)
-    if steep:
-        ax0, ay0, ax1, ay1 = y0, x0, y1, x1
-    else:
-        ax0, ay0, ax1, ay1 = x0, y0, x1, y1
-    if ax0 > ax1:
-        ax0, ax1 = ax1, ax0
-        ay0, ay1 = ay1, ay0
-    ddx = ax1 - ax0
-    ddy = abs(ay1 - ay0)
-    ystep = 1 if ay0 < ay1 else -1
-    return steep, ax0, ay0, ax1, ddx, ddy, ystep
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _dist2(a, ax0, ay0, ddx, ddy, ystep, oa, om):
-    """Squared distance (cells²) from the origin ``(oa, om)`` to the line's cell at major coordinate ``a``."""
-    minor = ay0 + ystep * ((2 * ddy * (a - ax0) + ddx) // (2 * ddx)) if ddx > 0 else ay0
-    return (a - oa) * (a - oa) + (minor - om) * (minor - om)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _clip(a_lo, a_hi, ax0, ay0, ddx, ddy, ystep, steep, width, row_lo, row_hi):
-    """Clip a major range to the grid's columns and the band's rows."""
-    if steep:  # major = row, minor = column
-        a_lo = max(a_lo, row_lo)
-        a_hi = min(a_hi, row_hi - 1)
-        return _clip_minor(a_lo, a_hi, ax0, ay0, ddx, ddy, ystep, 0, width - 1)
-    a_lo = max(a_lo, 0)
-    a_hi = min(a_hi, width - 1)
-    return _clip_minor(a_lo, a_hi, ax0, ay0, ddx, ddy, ystep, row_lo, row_hi - 1)
-
-
-@numba.njit(cache=True, nogil=True)
-def _free_beam(val, mark, m0, stride, width, row_lo, row_hi, ox, oy, ex, ey, hit, tag2, d_free, half_alpha,
-               l_min, l_max):
-    """The free cells of one beam: the whole line (no return), or the prefix nearer than ``zc - α/2``."""
-    if max(oy, ey) < row_lo or min(oy, ey) >= row_hi:
-        return 0
-    steep, ax0, ay0, ax1, ddx, ddy, ystep = _line(ox, oy, ex, ey)
-    a_lo, a_hi = ax0, ax1
-    if hit:
-        dxf = float(ex - ox)
-        dyf = float(ey - oy)
-        q_free = _free_threshold(math.sqrt(dxf * dxf + dyf * dyf), half_alpha)
-        oa, om = (oy, ox) if steep else (ox, oy)
-        # the free cells are the first n from the origin (the distance grows along the line), end excluded
-        n = 0 if q_free <= 0 else min(ddx, int(math.sqrt(float(q_free)) * ddx / math.sqrt(dxf * dxf + dyf * dyf)))
-        sdir = 1 if oa == ax0 else -1
-        while n < ddx and _dist2(oa + sdir * n, ax0, ay0, ddx, ddy, ystep, oa, om) < q_free:
-            n += 1
-        while n > 0 and _dist2(oa + sdir * (n - 1), ax0, ay0, ddx, ddy, ystep, oa, om) >= q_free:
-            n -= 1
-        if n == 0:
-            return 0
-        if sdir > 0:
-            a_hi = ax0 + n - 1
-        else:
-            a_lo = ax1 - n + 1
-    a_lo, a_hi = _clip(a_lo, a_hi, ax0, ay0, ddx, ddy, ystep, steep, width, row_lo, row_hi)
-    return _walk(val, mark, m0, stride, width, a_lo, a_hi, ax0, ay0, ddx, ddy, ystep, steep, tag2, d_free,
-                 l_min, l_max)
-
-
-@numba.njit(cache=True, nogil=True)
-def _occupied_beam(val, mark, m0, stride, width, height, row_lo, row_hi, ox, oy, ex, ey, tag2, d_occ, half_alpha,
-                   l_min, l_max):
-    """The occupied cells of one return: its end cell, and the cells around it within ``α/2`` in distance."""
-    n = 0
-    if 0 <= ex < width and 0 <= ey < height and row_lo <= ey < row_hi:
-        n += _touch(val, mark, (ey * width + ex) * stride, m0, tag2, d_occ, l_min, l_max)
-    if half_alpha <= 0.0 or (ex == ox and ey == oy):
-        return n
-    reach = int(math.ceil(half_alpha)) + 2
-    if ey + reach < row_lo or ey - reach >= row_hi:
-        return n
-    dxf = float(ex - ox)
-    dyf = float(ey - oy)
-    zc = math.sqrt(dxf * dxf + dyf * dyf)
-    q_lo, q_hi = _occupied_interval(zc, half_alpha)
-    x1 = int(math.floor(ex + half_alpha * (dxf / zc) + 0.5))
-    y1 = int(math.floor(ey + half_alpha * (dyf / zc) + 0.5))
-    steep, ax0, ay0, ax1, ddx, ddy, ystep = _line(ox, oy, x1, y1)
-    a_end = ey if steep else ex
-    a_lo = max(ax0, a_end - reach)
-    a_hi = min(ax1, a_end + reach)
-    if ddx > 0:
-        num = 2 * ddy * (a_lo - ax0) + ddx
-        minor = ay0 + ystep * (num // (2 * ddx))
-        rem = num % (2 * ddx)
-    else:
-        minor = ay0
-        rem = 0
-    for a in range(a_lo, a_hi + 1):
-        cx, cy = (minor, a) if steep else (a, minor)
-        if (0 <= cx < width and row_lo <= cy < row_hi and cy < height and cy >= 0 and not (cx == ex and cy == ey)
-                and q_lo <= (cx - ox) * (cx - ox) + (cy - oy) * (cy - oy) <= q_hi):
-            n += _touch(val, mark, (cy * width + cx) * stride, m0, tag2, d_occ, l_min, l_max)
-        rem += 2 * ddy
-        if rem >= 2 * ddx:
-            rem -= 2 * ddx
-            minor += ystep
+    # the error kept in [-2 ddx, 0): a step when it reaches 0, selected without a branch
+    e -= two_dx
+    step_e = two_dy - two_dx
+    for _ in range(count):
+        # unsigned indices: no wrap-around fix-up per access; branch-free: every cell is loaded and stored,
+        # so the loads of the next cells need not wait for this one's
+        m = mark[np.uint64(up + m0)]
+        fresh = (m >> 1) != tag
+        value = val[np.uint64(up)]
+        new = value + delta
+        new = l_min if new < l_min else new
+        new = l_max if new > l_max else new
+        val[np.uint64(up)] = new if fresh else value
+        mark[np.uint64(up + m0)] = tag2 if fresh else m
+        n += fresh
+        a = e + two_dy
+        b = e + step_e
+        step = a >= 0
+        e = b if step else a
+        up += step_p if step else umajor
     return n
 
 
@@ -293,20 +304,25 @@ def logodds_band(origin_cells, indptr, end_cells, end_kind, flags, val, mark, m0
     """
     n_occ = 0
     n_free = 0
+    cells = np.empty(2 * int(math.ceil(max(half_alpha, 0.0))) + 6, np.int64)
     for f in range(origin_cells.shape[0]):
         tag = frame_offset + f
         ox = origin_cells[f, 0]
         oy = origin_cells[f, 1]
         for e in range(indptr[f], indptr[f + 1]):
             if flags[e] & 1:
-                n_occ += _occupied_beam(val, mark, m0, stride, width, height, row_lo, row_hi, ox, oy,
-                                        end_cells[e, 0], end_cells[e, 1], tag * 2 + 1, d_occ, half_alpha,
-                                        l_min, l_max)
+                k = occupied_cells(ox, oy, end_cells[e, 0], end_cells[e, 1], half_alpha, width, height, row_lo,
+                                   row_hi, cells)
+                for i in range(k):
+                    n_occ += _touch(val, mark, cells[i] * stride, m0, tag * 2 + 1, d_occ, l_min, l_max)
         for e in range(indptr[f], indptr[f + 1]):
             if flags[e] & 2:
-                n_free += _free_beam(val, mark, m0, stride, width, row_lo, row_hi, ox, oy, end_cells[e, 0],
-                                     end_cells[e, 1], end_kind[e] == BEAM_HIT, tag * 2, d_free, half_alpha,
-                                     l_min, l_max)
+                p, count, major, minor, err, two_dx, two_dy = free_span(
+                    ox, oy, end_cells[e, 0], end_cells[e, 1], end_kind[e] == BEAM_HIT, half_alpha, width, row_lo,
+                    row_hi)
+                if count > 0:
+                    n_free += walk_packed(val, mark, m0, stride, p, count, major, minor, err, two_dx, two_dy,
+                                          tag * 2, d_free, l_min, l_max)
     return n_occ, n_free
 
 

@@ -134,6 +134,14 @@ def beams_from_cloud(cloud: PointMap, geometry: GridGeometry, *, z_max: float, c
     -------
     Beams
         ``counts`` has ``hits``, ``clears``, ``ground`` (GROUND points among the clears) and ``skipped``.
+
+    Examples
+    --------
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.array([[1.2, 0.2, 0.5]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> beams = beams_from_cloud(cloud, GridGeometry(0.0, 0.0, 0.5, 3, 1), z_max=6.0, clear_range=6.0)
+    >>> beams.origin_cells.tolist(), beams.end_cells.tolist(), beams.kind.tolist(), beams.counts["hits"]
+    ([[0, 0]], [[2, 0]], [0], 1)
     """
     ends, kind, frame, c = cloud_beams(np.ascontiguousarray(cloud.frame_position, np.float64),
                                        np.ascontiguousarray(cloud.points, np.float64),

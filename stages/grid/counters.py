@@ -25,6 +25,11 @@ def default_threads() -> int:
     -------
     int
         At least 1.
+
+    Examples
+    --------
+    >>> default_threads() >= 1
+    True
     """
     return max(1, int(os.environ.get("CLOUDGRID_THREADS", numba.config.NUMBA_NUM_THREADS)))
 
@@ -96,6 +101,13 @@ def counter_geometry(cloud: PointMap, *, resolution: float, padding: float) -> G
     -------
     GridGeometry
         On the lattice of whole cells (:func:`~stages.grid.auto_geometry`).
+
+    Examples
+    --------
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.array([[1.2, 0.2, 0.5]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> counter_geometry(cloud, resolution=0.5, padding=0.0).shape  # the sensor at (0, 0), the point at (1.2, 0.2)
+    (1, 3)
     """
     used = np.unique(cloud.obs_point[cloud.point_class[cloud.obs_point] != IGNORED])
     xy = np.vstack([cloud.frame_position[:, :2], cloud.points[used, :2]])
@@ -149,6 +161,14 @@ def count_observations(cloud: PointMap, geometry: GridGeometry, *, local: bool =
     report : dict
         ``rays`` cast, ``skipped_outside`` observations whose point falls outside the grid, and the
         ``grid`` size ``"WxH"``.
+
+    Examples
+    --------
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.array([[1.2, 0.2, 0.5]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> counters, report = count_observations(cloud, GridGeometry(0.0, 0.0, 0.5, 3, 1))
+    >>> counters.visit.tolist(), counters.occupied.tolist(), report["rays"]
+    ([[1, 1, 1]], [[0, 0, 1]], 1)
     """
     if geometry.width * geometry.height > MAX_CELLS:
         raise ValueError(f"grid of {geometry.width}x{geometry.height} cells is too large "

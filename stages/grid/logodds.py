@@ -33,20 +33,9 @@ from ..progress import ProgressCallback, tracked
 from ..transform.scan import scan_endpoints
 from ._logodds_kernels import beam_kernel, logodds_band, logodds_bands, trace_flags
 from .beams import beams_from_cloud, beams_from_scans, scan_beam_lengths
-from .counters import default_threads
 from .geometry import LOGODDS_MAX_CELLS, auto_geometry  # noqa: F401 (LOGODDS_MAX_CELLS: re-exported)
-from .logodds_state import _flat_state, _row_bands, exact_in_float32, new_state
-
-
-def _checked_beams(origin_cells, indptr, end_cells, end_kind) -> tuple[np.ndarray, ...]:
-    """The beams as the kernel's contiguous arrays, their lengths checked."""
-    origin_cells = np.ascontiguousarray(origin_cells, np.int64).reshape(-1, 2)
-    end_cells = np.ascontiguousarray(end_cells, np.int64).reshape(-1, 2)
-    end_kind = np.ascontiguousarray(end_kind, np.uint8)
-    indptr = np.ascontiguousarray(indptr, np.int64)
-    if len(indptr) != len(origin_cells) + 1 or indptr[-1] != len(end_cells) or len(end_kind) != len(end_cells):
-        raise ValueError("indptr does not match origin_cells / end_cells / end_kind")
-    return origin_cells, indptr, end_cells, end_kind
+from .logodds_compact import CompactGrid, cast_logodds_compact, logodds_table
+from .logodds_state import _band_bounds, _checked_beams, _flat_state, exact_in_float32, new_state
 
 
 def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.ndarray, end_kind: np.ndarray, *,
@@ -66,9 +55,8 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
 
     A cell takes at most one update per frame, the first (so occupied wins); updates add ``l_occ − l0``
     or ``l_free − l0`` and clamp to ``[l_min, l_max]``. Frames are applied in order (with clamping the
-    result depends on it). Threads split the grid into row bands (:func:`_row_bands`: equal estimated
-    work): every thread walks every beam in frame order but writes only its band, so each cell sees the
-    same updates in the same order as a serial run, and the result is identical for any thread count.
+    result depends on it). Threads split the grid into row bands of equal estimated work; each walks every
+    beam in frame order but writes only its band, so the result is identical for any thread count.
 
     Parameters
     ----------
@@ -98,14 +86,20 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
     threads : int, optional
         Row bands cast in parallel (None: :func:`~stages.grid.default_threads`).
     rows : (int, int), optional
-        Update only the rows ``[lo, hi)`` (the counts are those of the band): for tiled schemes that run
-        one call per band concurrently on one state (each with its own ``cast``); the bands' union is
-        the same map as one call on all rows.
+        Update only the rows ``[lo, hi)`` (the counts are those of the band): for tiled schemes, one call
+        per band concurrently on one state (each with its own ``cast``), the same map as one call.
 
     Returns
     -------
     n_occupied, n_free : int
         Number of occupied and free updates made.
+
+    Examples
+    --------
+    >>> logodds, stamp, cast = new_state(GridGeometry(0.0, 0.0, 1.0, 4, 1), 0.0)
+    >>> cast_logodds(np.array([[0, 0]]), np.array([0, 1]), np.array([[2, 0]]), np.array([0], np.uint8),
+    ...              logodds=logodds, stamp=stamp, cast=cast, half_alpha_cells=0.0), logodds.tolist()
+    ((1, 2), [[-1.0, -1.0, 1.0, 0.0]])
     """
     origin_cells, indptr, end_cells, end_kind = _checked_beams(origin_cells, indptr, end_cells, end_kind)
     if not (cast.dtype == np.int32 and cast.shape == logodds.shape):
@@ -114,12 +108,7 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
         raise ValueError(f"need l_min <= l0 <= l_max (got {l_min}, {l0}, {l_max})")
     val, mark, m0, stride = _flat_state(logodds, stamp)
     height, width = logodds.shape
-    lo, hi = (0, height) if rows is None else (max(0, int(rows[0])), min(height, int(rows[1])))
-    n_bands = default_threads() if threads is None else max(1, int(threads))
-    if n_bands > 1 and len(end_cells) and hi - lo > n_bands:
-        bounds = _row_bands(origin_cells, indptr, end_cells, lo, hi, n_bands)
-    else:
-        bounds = np.array([lo, hi], np.int64)
+    bounds = _band_bounds(origin_cells, indptr, end_cells, rows, height, threads)
     flags = trace_flags(indptr, end_cells, end_kind, cast, int(frame_offset))
     number = val.dtype.type
     model = (number(l_occ - l0), number(l_free - l0), float(half_alpha_cells), number(l_min), number(l_max))
@@ -212,27 +201,31 @@ def probability_from_logodds(logodds: np.ndarray, observed: np.ndarray) -> np.nd
 
 
 
-def _cast_rays(source: LaserScans | PointMap, geometry: GridGeometry, state: tuple, *, n_frames: int,
+def _cast_rays(source: LaserScans | PointMap, geometry: GridGeometry, state: tuple | CompactGrid, *, n_frames: int,
                z_max: float, clear_range: float, alpha: float, model: dict,
                progress: ProgressCallback | None, threads: int | None = None) -> tuple[dict, int, int]:
-    """Trace every frame's beams into ``state`` (the ``ray`` variant).
+    """Trace every frame's beams into ``state`` (the ``ray`` variant: a packed state or a compact grid).
 
     In batches of frames when ``progress`` is given. Returns the beam counts and the numbers of
     occupied and free updates.
     """
-    logodds, stamp, cast = state
     beams = (beams_from_scans(source, geometry, z_max=z_max, clear_range=clear_range)
              if isinstance(source, LaserScans)
              else beams_from_cloud(source, geometry, z_max=z_max, clear_range=clear_range))
     n_occ = n_free = 0
     n_batches = 1 if progress is None else min(50, max(1, n_frames // 20))
     bounds = np.linspace(0, n_frames, n_batches + 1).astype(np.int64)
+    half_alpha = alpha / 2 / geometry.resolution
     for b in tracked(range(n_batches), total=n_batches, description="log-odds", progress=progress):
         f0, f1 = bounds[b], bounds[b + 1]
         e0, e1 = beams.indptr[f0], beams.indptr[f1]
-        o, fr = cast_logodds(beams.origin_cells[f0:f1], beams.indptr[f0:f1 + 1] - e0, beams.end_cells[e0:e1],
-                             beams.kind[e0:e1], logodds=logodds, stamp=stamp, cast=cast, frame_offset=int(f0),
-                             half_alpha_cells=alpha / 2 / geometry.resolution, threads=threads, **model)
+        frames = (beams.origin_cells[f0:f1], beams.indptr[f0:f1 + 1] - e0, beams.end_cells[e0:e1], beams.kind[e0:e1])
+        if isinstance(state, CompactGrid):
+            o, fr = cast_logodds_compact(*frames, state, frame_offset=int(f0), half_alpha_cells=half_alpha,
+                                         threads=threads)
+        else:
+            o, fr = cast_logodds(*frames, logodds=state[0], stamp=state[1], cast=state[2], frame_offset=int(f0),
+                                 half_alpha_cells=half_alpha, threads=threads, **model)
         n_occ += o
         n_free += fr
     return beams.counts, n_occ, n_free
@@ -265,6 +258,20 @@ def _apply_beam_model(scans: LaserScans, geometry: GridGeometry, state: tuple, *
     return counts, n_occ, n_free
 
 
+def _new_map_state(geometry: GridGeometry, variant: str, l0: float, l_occ: float, l_free: float, l_min: float,
+                   l_max: float) -> tuple | CompactGrid:
+    """The ray variant's state: a compact grid when the model reaches few values, else a packed one."""
+    if variant != "ray":
+        return new_state(geometry, l0)
+    if not l_min <= l0 <= l_max:
+        raise ValueError(f"need l_min <= l0 <= l_max (got {l_min}, {l0}, {l_max})")
+    table = logodds_table(l0, l_occ, l_free, l_min, l_max)
+    if table is not None:
+        return CompactGrid(geometry, table)
+    exact = exact_in_float32(l0, l_occ, l_free, l_min, l_max)
+    return new_state(geometry, l0, layout="packed32" if exact else "packed64")
+
+
 def map_logodds(source: LaserScans | PointMap, geometry: GridGeometry, *, variant: str = "ray", l_occ: float = 1.0,
                 l_free: float = -1.0, l0: float = 0.0, alpha: float = 0.1, z_max: float = 6.0,
                 clear_range: float | None = None, l_min: float = -2.0, l_max: float = 3.5,
@@ -295,8 +302,10 @@ def map_logodds(source: LaserScans | PointMap, geometry: GridGeometry, *, varian
         Told of the batches of frames applied.
     threads : int, optional
         Row bands of the ray kernel (:func:`cast_logodds`; default :func:`~stages.grid.default_threads`).
-        The ray variant accumulates in float32 (a packed 8-byte cell) when :func:`exact_in_float32`
-        says the model is exact in it, else in float64: either way the map is the float64 one, bit for bit.
+        The ray variant keeps a compact 2-byte cell (:mod:`~stages.grid.logodds_compact`) when the model
+        reaches at most 255 values, else accumulates in float32 (a packed 8-byte cell) when
+        :func:`exact_in_float32` says the model is exact in it, else in float64: in every case the map is
+        the float64 one, bit for bit.
 
     Returns
     -------
@@ -307,10 +316,17 @@ def map_logodds(source: LaserScans | PointMap, geometry: GridGeometry, *, varian
     report : dict
         ``frames``, the beam counts (``hits``, ``clears``, ``skipped``, ...), ``occupied_updates``,
         ``free_updates``, ``known_cells``, ``grid`` (``"WxH"``) and ``fps`` (frames per second).
+
+    Examples
+    --------
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.array([[1.2, 0.2, 0.5]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> logodds, observed, report = map_logodds(cloud, GridGeometry(0.0, 0.0, 0.5, 3, 1), alpha=0.0)
+    >>> logodds.tolist(), report["occupied_updates"], report["free_updates"]
+    ([[-1.0, -1.0, 1.0]], 1, 2)
     """
     clear = z_max if clear_range is None else clear_range
-    exact = exact_in_float32(l0, l_occ, l_free, l_min, l_max)
-    state = new_state(geometry, l0, layout=("packed32" if exact else "packed64") if variant == "ray" else "separate")
+    state = _new_map_state(geometry, variant, l0, l_occ, l_free, l_min, l_max)
     scans = isinstance(source, LaserScans)
     n_frames = source.n_scans if scans else source.n_frames
     if variant == "beam" and not scans:
@@ -327,9 +343,11 @@ def map_logodds(source: LaserScans | PointMap, geometry: GridGeometry, *, varian
         counts, n_occ, n_free = _apply_beam_model(source, geometry, state, z_max=z_max, clear_range=clear,
                                                   alpha=alpha, model=model, progress=progress)
     seconds = time.perf_counter() - start
-    logodds, stamp, _ = state
-    logodds = np.array(logodds, np.float64)  # exact: float32 values widen without rounding
-    observed = stamp >= 0
+    if isinstance(state, CompactGrid):
+        logodds, observed = state.logodds(), state.observed()
+    else:
+        logodds = np.array(state[0], np.float64)  # exact: float32 values widen without rounding
+        observed = state[1] >= 0
     report = {"frames": int(n_frames), **counts, "occupied_updates": n_occ, "free_updates": n_free,
               "known_cells": int(observed.sum()), "grid": f"{geometry.width}x{geometry.height}",
               "fps": round(n_frames / max(seconds, 1e-9), 1)}
@@ -355,6 +373,13 @@ def logodds_geometry(source: LaserScans | PointMap, *, resolution: float, paddin
     -------
     GridGeometry
         On the lattice of whole cells (:func:`~stages.grid.auto_geometry`).
+
+    Examples
+    --------
+    >>> cloud = PointMap(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.array([[1.2, 0.2, 0.5]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> logodds_geometry(cloud, resolution=0.5, padding=0.0, z_max=6.0).shape
+    (1, 3)
     """
     if isinstance(source, LaserScans):
         length, hit = scan_beam_lengths(source, z_max=z_max, clear_range=0.0)

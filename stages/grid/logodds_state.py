@@ -105,6 +105,29 @@ def _flat_state(logodds: np.ndarray, stamp: np.ndarray) -> tuple[np.ndarray, np.
     return flat, flat.view(stamp.dtype), 1, 2
 
 
+def _checked_beams(origin_cells, indptr, end_cells, end_kind) -> tuple[np.ndarray, ...]:
+    """The beams as the kernel's contiguous arrays, their lengths checked."""
+    origin_cells = np.ascontiguousarray(origin_cells, np.int64).reshape(-1, 2)
+    end_cells = np.ascontiguousarray(end_cells, np.int64).reshape(-1, 2)
+    end_kind = np.ascontiguousarray(end_kind, np.uint8)
+    indptr = np.ascontiguousarray(indptr, np.int64)
+    if len(indptr) != len(origin_cells) + 1 or indptr[-1] != len(end_cells) or len(end_kind) != len(end_cells):
+        raise ValueError("indptr does not match origin_cells / end_cells / end_kind")
+    return origin_cells, indptr, end_cells, end_kind
+
+
+def _band_bounds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.ndarray,
+                 rows: tuple[int, int] | None, height: int, threads: int | None) -> np.ndarray:
+    """The row bands of ``threads`` threads (None: the default) over ``rows`` (None: all); one band: ``[lo, hi]``."""
+    from .counters import default_threads
+
+    lo, hi = (0, height) if rows is None else (max(0, int(rows[0])), min(height, int(rows[1])))
+    n_bands = default_threads() if threads is None else max(1, int(threads))
+    if n_bands > 1 and len(end_cells) and hi - lo > n_bands:
+        return _row_bands(origin_cells, indptr, end_cells, lo, hi, n_bands)
+    return np.array([lo, hi], np.int64)
+
+
 def _row_bands(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.ndarray, row_lo: int, row_hi: int,
                n: int) -> np.ndarray:
     """Split the rows into ``n`` bands of about equal work: each beam's cells spread evenly over its rows."""

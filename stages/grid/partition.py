@@ -37,6 +37,14 @@ def frame_chunks(cloud: PointMap, chunks: int) -> np.ndarray:
     -------
     (K + 1,) int64
         Frame bounds: chunk ``k`` is frames ``bounds[k]:bounds[k + 1]``; every chunk has a frame.
+
+    Examples
+    --------
+    >>> cloud = PointMap(np.arange(3.0), np.zeros((3, 3)), np.repeat(np.eye(3)[None], 3, 0),
+    ...                  np.array([[1.0, 0, 0], [2.0, 0, 0]]), np.zeros(2, np.uint8), np.array([0, 0, 1, 2], np.int32),
+    ...                  np.array([0, 1, 1, 1], np.int32))
+    >>> frame_chunks(cloud, 2).tolist()  # frame 0 has two observations, frames 1 and 2 one each
+    [0, 1, 3]
     """
     if chunks < 1:
         raise ValueError(f"chunks must be at least 1, got {chunks}")
@@ -61,6 +69,15 @@ def frame_slice(cloud: PointMap, f0: int, f1: int) -> PointMap:
     -------
     PointMap
         Frames renumbered from 0, points renumbered in their original order.
+
+    Examples
+    --------
+    >>> cloud = PointMap(np.arange(3.0), np.zeros((3, 3)), np.repeat(np.eye(3)[None], 3, 0),
+    ...                  np.array([[1.0, 0, 0], [2.0, 0, 0]]), np.zeros(2, np.uint8), np.array([0, 0, 1, 2], np.int32),
+    ...                  np.array([0, 1, 1, 1], np.int32))
+    >>> part = frame_slice(cloud, 1, 3)
+    >>> part.points.tolist(), part.obs_frame.tolist(), part.obs_point.tolist()
+    ([[2.0, 0.0, 0.0]], [0, 1], [0, 0])
     """
     e0, e1 = np.searchsorted(cloud.obs_frame, [f0, f1], side="left")
     obs_point = cloud.obs_point[e0:e1]
