@@ -214,3 +214,14 @@ def test_an_obj_cut_after_its_last_v_is_refused(tmp_path):
         read_point_cloud(path)
     path.write_text("v 0.1 0.2 0.3\nvn 0 0 1")  # another record, whole
     assert read_point_cloud(path).tolist() == [[0.1, 0.2, 0.3]]
+
+
+def test_a_ply_open3d_cannot_parse_gets_one_line_on_the_process_stderr(tmp_path, capfd):
+    # the header passes the check, RPly refuses it ("RPly: Invalid file format" on file descriptor 2)
+    path = tmp_path / "c.ply"
+    path.write_bytes(b"ply\nformat binary_little_endian 9.9\nelement vertex 2\nproperty float x\nproperty float y\n"
+                     b"property float z\nend_header\n" + bytes(24))
+    capfd.readouterr()
+    with pytest.raises(InputFileError, match=r"c.ply: truncated or malformed: read 0 of the 2 points"):
+        read_point_cloud(path)
+    assert capfd.readouterr().err == ""

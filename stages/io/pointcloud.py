@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import re
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +14,28 @@ import numpy as np
 from ..errors import InputFileError
 from .pcd import check_pcd, declared_points
 from .text import parse_ragged, read_bytes, read_ragged_table, refuse_cut_tail
+
+
+@contextlib.contextmanager
+def _native_stderr_quiet() -> Iterator[None]:
+    """Point file descriptor 2 at /dev/null for a native read: Open3D's PLY parser (RPly) prints
+    ``RPly: Invalid file format`` there on a damaged header, beside the one-line error raised after it.
+    """
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        sys.stderr.flush()
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
 
 _OBJ_VERTEX = re.compile(rb"(?m)^[ \t]*v[ \t]+([^\n]*)")
 
@@ -204,7 +230,8 @@ def read_point_cloud(path: str | Path) -> np.ndarray:
         import open3d as o3d  # (lazy: an OBJ needs no Open3D)
 
         declared = _declared_count(path, suffix)
-        points = np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64)
+        with _native_stderr_quiet():
+            points = np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64)
         if declared is not None and len(points) != declared:
             raise InputFileError(path, f"truncated or malformed: read {len(points)} of the {declared} points "
                                        "the file declares")
