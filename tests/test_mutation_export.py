@@ -14,8 +14,8 @@ import pytest
 
 from stages.io.map_pixels import map_server_occupancy
 from stages.io.map_thresholds import MAX_FREE_VALUE, scale_greys
-from stages.io.map_writer import _free_values, map_server_image
-from stages.model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
+from stages.io.map_writer import _free_values, map_server_image, pgm_bytes, write_map_npz, write_pgm
+from stages.model import FREE, OCCUPIED, UNKNOWN, CounterGrid, GridGeometry, TernaryGrid
 
 
 def _loaded(free: float, occupied: float, negate: bool, nav2: str) -> list[int]:
@@ -81,3 +81,29 @@ def test_scale_image_greys_and_alpha(negate: bool) -> None:
     assert image[0, :, 0].tolist() == [int(free_greys[50]), 50 if negate else 205, occupied_grey]
     assert (image[..., 0] == image[..., 1]).all() and (image[..., 0] == image[..., 2]).all()
     assert image[0, :, 3].tolist() == [255, 0, 255]
+
+
+def test_write_pgm_writes_the_pgm_bytes(tmp_path) -> None:
+    image = np.array([[0, 205], [254, 255]], np.uint8)
+    assert write_pgm(tmp_path / "m.pgm", image, "hi") == tmp_path / "m.pgm"
+    assert (tmp_path / "m.pgm").read_bytes() == pgm_bytes(image, "hi") == b"P5\n# hi\n2 2\n255\n\x00\xcd\xfe\xff"
+    write_pgm(tmp_path / "n.pgm", image)
+    assert (tmp_path / "n.pgm").read_bytes() == b"P5\n2 2\n255\n\x00\xcd\xfe\xff"
+
+
+def test_write_map_npz_names_every_array(tmp_path) -> None:
+    # rule (write_map_npz): p_free, ternary, frame_xy, origin (x, y), resolution; with counters, visit and occupied
+    g = GridGeometry(-1.5, 2.5, 0.25, 2, 1)
+    cells = np.array([[FREE, OCCUPIED]], np.int8)
+    ternary = TernaryGrid(g, cells, np.array([[1.0, 0.0]], np.float32), np.array([[0.5, 0.75]]))
+    path = write_map_npz(tmp_path / "m.npz", ternary)
+    assert path == tmp_path / "m.npz"
+    with np.load(path) as npz:
+        assert sorted(npz.files) == ["frame_xy", "origin", "p_free", "resolution", "ternary"]
+        assert npz["p_free"].tolist() == [[1.0, 0.0]] and npz["ternary"].tolist() == [[FREE, OCCUPIED]]
+        assert npz["frame_xy"].tolist() == [[0.5, 0.75]] and npz["origin"].tolist() == [-1.5, 2.5]
+        assert float(npz["resolution"]) == 0.25
+    counters = CounterGrid(g, np.array([[3, 4]], np.int32), np.array([[0, 4]], np.int32), np.zeros((0, 2)))
+    with np.load(write_map_npz(tmp_path / "c.npz", ternary, counters)) as npz:
+        assert sorted(npz.files) == ["frame_xy", "occupied", "origin", "p_free", "resolution", "ternary", "visit"]
+        assert npz["visit"].tolist() == [[3, 4]] and npz["occupied"].tolist() == [[0, 4]]

@@ -77,6 +77,28 @@ def test_within_means_a_square_of_2k_plus_1_cells(tolerance: int, found: float) 
     assert s["false_free"] == 1.0 and s["false_free_cells"] == 1
 
 
+@pytest.mark.parametrize("k", [1, 2])
+def test_within_is_k_cells_along_each_axis_both_ways(k: int) -> None:
+    # rule: within k cells means the (2k+1) x (2k+1) square centred on the cell, whichever side
+    for axis in (0, 1):
+        for sign in (-1, 1):
+            for offset, found in ((k, 1.0), (k + 1, 0.0)):
+                ref = np.full((9, 9), F, np.int8)
+                ref[4, 4] = O
+                cells = np.full((9, 9), F, np.int8)
+                at = [4, 4]
+                at[axis] += sign * offset
+                cells[tuple(at)] = O
+                s = safety_metrics(cells, ref, tolerance=k)
+                assert (s["precision_within"], s["recall_within"]) == (found, found), (axis, sign, offset)
+    # the default tolerance is one cell
+    ref = np.full((1, 5), F, np.int8)
+    ref[0, 0] = O
+    cells = np.full((1, 5), F, np.int8)
+    cells[0, 2] = O
+    assert safety_metrics(cells, ref)["within_cells"] == 1 and safety_metrics(cells, ref)["recall_within"] == 0.0
+
+
 def test_safety_metrics_without_obstacles() -> None:
     free = np.full((2, 2), F, np.int8)
     s = safety_metrics(free, free, tolerance=1)
@@ -114,6 +136,14 @@ def test_map_metrics_undefined_ratios_are_nan() -> None:
     cells[0, 0] = O
     m = map_metrics(cells, free, 1.0)
     assert m["f1"] == 0.0 and m["precision"] == 0.0 and m["iou"] == 0.0 and math.isnan(m["recall"])
+    # the reference has no obstacle to measure a distance to
+    assert math.isnan(m["adnn_map_to_ref"]) and math.isnan(m["adnn_ref_to_map"])
+    # one false positive and one false negative, no true positive: F1 is 0
+    ref = free.copy()
+    ref[1, 1] = O
+    m = map_metrics(cells, ref, 1.0)
+    assert (m["true_positive"], m["false_positive"], m["false_negative"]) == (0, 1, 1)
+    assert m["f1"] == 0.0 and m["iou"] == 0.0
 
 
 @pytest.mark.parametrize("tolerance", [-1, 1.0, True, "1"])
@@ -199,14 +229,15 @@ def test_compare_maps_refuses_what_cannot_be_scored() -> None:
 
 def test_maps_that_do_not_overlap_say_where_each_lies() -> None:
     far = _grid(REF, origin=(10.0, 20.0))
-    box = ("the map's known cells span x [10, 13], y [20, 22]; the reference's x [0, 3], y [0, 2]")
+    box = ("the map's known cells span x [10, 13], y [20, 22]; the reference's x [1, 4], y [5, 7]")
     with pytest.raises(ValueError) as info:
-        compare_maps(far, _grid(REF), align="none")
+        compare_maps(far, _grid(REF, origin=(1.0, 5.0)), align="none")
     assert str(info.value) == (f"the maps do not overlap, so they are not in one frame ({box}); "
                                "align them with 'similarity' (matched trajectories) or 'image'")
     traj = np.array([[0.5, 0.5], [3.5, 0.5], [3.5, 1.5]])
     # a "similarity" of trajectories that puts the map beside the reference
-    far = _grid(REF, origin=(10.0, 20.0), frame_xy=traj)
+    far = _grid(REF, origin=(10.0, 20.0), frame_xy=traj + [1.0, 5.0])
     with pytest.raises(ValueError) as info:
-        compare_maps(far, _grid(REF, frame_xy=traj), align="similarity", estimate_scale=False)
+        compare_maps(far, _grid(REF, origin=(1.0, 5.0), frame_xy=traj + [1.0, 5.0]), align="similarity",
+                     estimate_scale=False)
     assert str(info.value) == f"the aligned maps do not overlap ({box})"
