@@ -104,3 +104,15 @@ def test_default_cache_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> N
     monkeypatch.delenv("CLOUDGRID_CACHE_DIR")
     monkeypatch.delenv("XDG_CACHE_HOME")
     assert default_cache_dir() == tmp_path / "h" / ".cache" / "cloudgrid"
+
+
+def test_a_folder_param_is_keyed_by_its_listing(tmp_path: Path) -> None:
+    # an input_location param (load.scans' folder of scans) contributes the folder's listing, not its path
+    spec = all_stages()["load.scans"]
+    (tmp_path / "scans").mkdir()
+    (tmp_path / "scans" / "0.xyz").write_bytes(b"1 2 3\n")
+    (tmp_path / "poses.txt").write_bytes(b"0 0 0 0 0 0 0 1\n")
+    params = spec.params(path=str(tmp_path / "scans"), poses=str(tmp_path / "poses.txt"))
+    material = key_material(spec, params, {})
+    assert material["params"]["path"] == {"listing": _sha(b"0.xyz\x006\n")}
+    assert material["params"]["poses"] == {"sha256": _sha(b"0 0 0 0 0 0 0 1\n")}
