@@ -167,10 +167,13 @@ def test_auto_geometry_of_huge_points():
 
 def test_map_point_at_1e308_is_one_line(tmp_path):
     traj, mp = write_orb_dump(tmp_path, outlier=(1e308, 0.0, 1e308))
-    with pytest.raises(StageError, match=r"stage 'grid.counters': extent x\[-5, inf\] y\[-5, inf\] at "
-                                          r"resolution 0.1: every bound must be finite") as info:
+    # the default max_range (a percentile of the observation distances) meets the point first
+    with pytest.raises(StageError, match=r"stage 'load.orbslam': 1 observation\(s\) lie at no finite distance "
+                                          r"from their frame \(a map point at \(1e\+308, 0, 1e\+308\)\): "
+                                          r"no grid can hold it$"
+                       ) as info:
         run(orb_config(traj, mp, tmp_path / "out"), use_cache=False)
-    assert len(str(info.value)) < 300
+    assert len(str(info.value)) < 300 and "\n" not in str(info.value)
 
 
 def test_infinite_padding_and_nan_heights_fail_validation(tmp_path, dump):

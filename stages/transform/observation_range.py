@@ -57,7 +57,8 @@ def observation_distances(cloud: PointMap) -> np.ndarray:
     >>> observation_distances(cloud).tolist()
     [5.0, 1.0]
     """
-    return np.linalg.norm(cloud.points[cloud.obs_point] - cloud.frame_position[cloud.obs_frame], axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):  # a point at 1e308 is inf away; the grid refuses it later
+        return np.linalg.norm(cloud.points[cloud.obs_point] - cloud.frame_position[cloud.obs_frame], axis=1)
 
 
 def percentile_range(cloud: PointMap, percentile: float = DEFAULT_PERCENTILE) -> float:
@@ -86,7 +87,13 @@ def percentile_range(cloud: PointMap, percentile: float = DEFAULT_PERCENTILE) ->
         raise ValueError(f"percentile must be in (0, 100] (got {percentile})")
     if cloud.n_observations == 0:
         raise ValueError("the cloud has no observations: cannot derive max_range; give 'max_range'")
-    return float(np.percentile(observation_distances(cloud), percentile))
+    distances = observation_distances(cloud)
+    far = ~np.isfinite(distances)  # a point near 1e308: its percentile would be inf or NaN, and no grid holds it
+    if far.any():
+        point = cloud.points[cloud.obs_point[np.argmax(far)]]
+        raise ValueError(f"{int(far.sum())} observation(s) lie at no finite distance from their frame (a map "
+                         f"point at ({', '.join(f'{v:.6g}' for v in point)})): no grid can hold it")
+    return float(np.percentile(distances, percentile))
 
 
 def limit_range(cloud: PointMap, max_range: float) -> tuple[PointMap, int]:
