@@ -256,21 +256,34 @@ def _cast_parallel(origin_cells, indptr, end_cells, end_kind, width, height, loc
 
 
 @numba.njit(cache=True, nogil=True)
-def _add_counts(out, visit, over, visit_t, over_t, width, height, carry, first):
-    """``out`` (row-major int32) += (``=`` when ``first``) the row-major and transposed counts (+ 65536 · overflow).
+def _add_counts(out, visit, over, visit_t, over_t, width, height, carry, t_lo, t_hi):
+    """``out`` (row-major int32) = the chunks' row-major and transposed uint16 counts (+ 65536 · overflow).
 
-    In 64 × 64 tiles, so that the transposed buffer is read a cache line at a time.
+    Rows of 64 × 64 tiles ``t_lo .. t_hi - 1``, a tile at a time, so that the transposed buffers are read
+    a cache line at a time.
     """
-    for y0 in range(0, height, 64):
-        for x0 in range(0, width, 64):
-            for y in range(y0, min(y0 + 64, height)):
-                for x in range(x0, min(x0 + 64, width)):
-                    i = y * width + x
-                    j = x * height + y
-                    v = np.int32(visit[i]) + np.int32(visit_t[j])
-                    if carry:
-                        v += (over[i] + over_t[j]) * _WRAP
-                    out[i] = v if first else out[i] + v
+    for c in range(visit.shape[0]):
+        vc, oc, vtc, otc = visit[c], over[c], visit_t[c], over_t[c]
+        for t in range(t_lo, t_hi):
+            for x0 in range(0, width, 64):
+                for y in range(t * 64, min(t * 64 + 64, height)):
+                    for x in range(x0, min(x0 + 64, width)):
+                        i = y * width + x
+                        j = x * height + y
+                        v = np.int32(vc[i]) + np.int32(vtc[j])
+                        if carry:
+                            v += (oc[i] + otc[j]) * _WRAP
+                        out[i] = v if c == 0 else out[i] + v
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _add_counts_parallel(out, visit, over, visit_t, over_t, width, height, carry):
+    """:func:`_add_counts` on all the tile rows, one contiguous part per chunk (thread)."""
+    n_parts = visit.shape[0]
+    n_tiles = (height + 63) // 64
+    for k in numba.prange(n_parts):
+        _add_counts(out, visit, over, visit_t, over_t, width, height, carry, k * n_tiles // n_parts,
+                    (k + 1) * n_tiles // n_parts)
 
 
 def _total(visit16: np.ndarray, over: np.ndarray) -> np.ndarray:
@@ -326,9 +339,12 @@ class CounterBuffers:
                 visit += _total(self.visit[c], self.over[c]).reshape(h, w)
         else:
             visit = np.empty((h, w), np.int32)
-            for c in range(len(self.visit)):
-                _add_counts(visit.reshape(-1), self.visit[c], self.over[c], self.visit_t[c], self.over_t[c], w, h,
-                            bool(self.over[c].any() or self.over_t[c].any()), c == 0)
+            args = (visit.reshape(-1), self.visit, self.over, self.visit_t, self.over_t, w, h,
+                    bool(self.over.any() or self.over_t.any()))
+            if len(self.visit) == 1:  # as many threads as chunks
+                _add_counts(*args, 0, (h + 63) // 64)
+            else:
+                _add_counts_parallel(*args)
         if not copy and len(self.occupied) == 1:
             return visit, self.occupied[0].reshape(h, w)
         return visit, self.occupied.sum(axis=0, dtype=np.int32).reshape(h, w)
