@@ -260,13 +260,19 @@ def test_truncated_last_line_of_an_orb_dump(tmp_path, dump):
     with pytest.raises(InputFileError, match=r"map_points.txt:200: .*last number 1009.5 has 1 decimals"):
         load_orbslam_dump(traj, mp)
     mp.write_text(text[:text.rindex("\n")] + "\n1.000000 2.000000 3.000000")  # no timestamp after the position
-    with pytest.raises(InputFileError, match=r"map_points.txt:200: the file ends without a newline after a map "
-                                             r"point's position"):
+    with pytest.raises(InputFileError, match=r"map_points.txt:200: the file ends without a newline: a map point "
+                                             r"dump ends every line with one, so it looks truncated"):
         load_orbslam_dump(traj, mp)
     mp.write_text(text.rsplit(" ", 1)[0] + " ")  # cut after a space
     with pytest.raises(InputFileError, match=r"map_points.txt:200: .*it ends with a space"):
         load_orbslam_dump(traj, mp)
-    mp.write_text(text)  # complete, only the final newline missing: fine
+    # a cut just before a space after a whole timestamp leaves a valid line (a point with fewer observations):
+    # only the missing newline tells, and a dump ends every line with one
+    mp.write_text(text.rsplit(" ", 1)[0])
+    with pytest.raises(InputFileError, match=r"map_points.txt:200: the file ends without a newline: .*end it with a "
+                                             r"newline\)$"):
+        load_orbslam_dump(traj, mp)
+    mp.write_text(text + "\n")  # complete
     assert load_orbslam_dump(traj, mp)[1]["culled_observations"] == 0
 
 

@@ -52,9 +52,10 @@ def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, n
     if short.size:
         k = short[0]
         raise InputFileError(path, f"expected 'x y z t_1 ... t_k', found {counts[k]} numbers", int(lines[k]))
-    if counts[-1] == 3 and _ends_mid_line(path):
-        raise InputFileError(path, "the file ends without a newline after a map point's position, before its "
-                                   "keyframe timestamps: is it truncated?", int(lines[-1]))
+    if _ends_mid_line(path):  # a cut just after a whole timestamp leaves a valid line: only the newline tells
+        raise InputFileError(path, "the file ends without a newline: a map point dump ends every line with one, "
+                                   "so it looks truncated (if it is complete, end it with a newline)",
+                             int(lines[-1]))
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     xyz_index = starts[:, None] + np.arange(3)
     points = values[xyz_index]
@@ -124,9 +125,6 @@ def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, traject
     points, obs_point, obs_time, lines = read_orbslam_map_points(map_points)
     obs_frame = match_timestamps(obs_time, times, timestamp_tolerance)
     culled = obs_frame < 0
-    if culled.size and culled[-1] and _ends_mid_line(map_points):
-        raise InputFileError(map_points, "the file ends without a newline inside a timestamp that matches no "
-                                         "keyframe: is it truncated?", int(lines[-1]))
     obs_frame, obs_point = sort_observations(obs_frame[~culled], obs_point[~culled])
     # a point listed twice for one keyframe is one observation
     if obs_frame.size:
