@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError
-from .text import parse_ragged, read_bytes
+from .text import parse_ragged, read_bytes, refuse_cut_tail
 
 LASERS = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2")
 _LASER_LINE = re.compile(rb"(?m)^[ \t]*([A-Z]*LASER[0-9]*)[ \t]+([^\r\n]*)")
@@ -53,6 +53,9 @@ def read_log(path: str | Path) -> bytes:
             data = bz2.decompress(data)
         except (OSError, ValueError, EOFError) as exc:
             raise InputFileError(path, f"corrupt bzip2 data: {exc}") from None
+    # a logger ends its lines with a newline and writes a field with one precision: a last line without
+    # one whose last number is shorter than the lines above was cut (``100.80`` for ``100.800``)
+    refuse_cut_tail(data, path, data.count(b"\n") + 1)
     return data
 
 
