@@ -231,22 +231,24 @@ def test_a_ply_open3d_cannot_parse_gets_one_line_on_the_process_stderr(tmp_path,
     (b"", False),                       # whole log, final newline
     (b"100.80", True),                  # cut inside the logger timestamp (100.800)
     (b"0.000 0", True),                 # cut inside the pose fields: the fields still count right
+    (b"0.000 0\n", False),              # a whole line (its fields still count right): nothing to tell
     (b"100.800", False),                # whole last line, only the newline missing
 ])
 def test_a_carmen_log_cut_inside_its_last_line_is_refused(tmp_path, cut, refused):
     from stages.io.carmen import read_carmen
 
     line = b"FLASER 3 1.000 2.000 3.000 0.000 0.000 0.000 0.000 0.000 0.000 %d.000 nohost %d.800"
-    whole = b"".join(line % (t, t) + b"\n" for t in (100, 100, 100))
+    odom = b"ODOM 1.000 2.000 3.000 0.000 0.000 0.000 100.800 nohost 100.800\n"  # other records in between
+    whole = b"".join(line % (t, t) + b"\n" + odom for t in (100, 100, 100))
     path = tmp_path / "run.log"
     if cut == b"":
         path.write_bytes(whole)
-    elif cut == b"0.000 0":
-        path.write_bytes(whole + b"FLASER 3 1.000 2.000 3.000 0.000 0.000 0.000 0.000 0")
+    elif cut.startswith(b"0.000 0"):
+        path.write_bytes(whole + b"FLASER 3 1.000 2.000 3.000 0.000 0.000 0.000 0.000 " + cut)
     else:
         path.write_bytes(whole + (line % (100, 100)).rsplit(b" ", 1)[0] + b" " + cut)
     if refused:
-        with pytest.raises(InputFileError, match=r"run.log:4: the file ends without a newline and its last number "
+        with pytest.raises(InputFileError, match=r"run.log:7: the file ends without a newline and its last number "
                                                  r".* is it truncated\?"):
             read_carmen(path)
     else:

@@ -55,8 +55,18 @@ def read_log(path: str | Path) -> bytes:
             raise InputFileError(path, f"corrupt bzip2 data: {exc}") from None
     # a logger ends its lines with a newline and writes a field with one precision: a last line without
     # one whose last number is shorter than the lines above was cut (``100.80`` for ``100.800``)
-    refuse_cut_tail(data, path, data.count(b"\n") + 1)
+    refuse_cut_tail(_same_record_tail(data), path, data.count(b"\n") + 1)
     return data
+
+
+def _same_record_tail(data: bytes) -> bytes:
+    """The last line and the (up to three) lines of its record type before it: the columns to compare."""
+    if not data or data.endswith(b"\n"):
+        return data
+    lines = data[-65536:].split(b"\n")
+    kind = lines[-1].split(None, 1)[:1]
+    same = [ln for ln in lines[:-1] if ln.split(None, 1)[:1] == kind][-3:]
+    return b"\n".join([*same, lines[-1]])
 
 
 def laser_table(data: bytes, path: str | Path, laser: str) -> LaserTable:
