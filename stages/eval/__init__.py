@@ -14,8 +14,7 @@ module on first use, so that importing the package (the CLI, the registry scan) 
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from .._lazy import lazy_names
 
 _MODULES = {
     "align": ("align_by_image", "similarity_from_trajectories"),
@@ -28,19 +27,4 @@ _MODULES = {
     "scale_search": ("align_by_image_scale",),
 }
 
-#: public name → the module of this package that defines it
-_HOME = {name: module for module, names in _MODULES.items() for name in names}
-
-__all__ = sorted(_HOME)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _HOME:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
-    globals()[name] = value  # once imported, a plain attribute
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__all__, __getattr__, __dir__ = lazy_names(__name__, _MODULES, globals())

@@ -19,10 +19,10 @@ kernel module is imported (a kernel module cannot be imported without it).
 
 from __future__ import annotations
 
-import importlib
 import os
 import sys
-from typing import Any
+
+from .._lazy import lazy_names
 
 
 def numba_cache_dir() -> str:
@@ -51,19 +51,4 @@ _MODULES = {
                 "new_state", "probability_from_logodds"),
 }
 
-#: public name → the module of this package that defines it
-_HOME = {name: module for module, names in _MODULES.items() for name in names}
-
-__all__ = sorted([*_HOME, "numba_cache_dir"])
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _HOME:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
-    globals()[name] = value  # once imported, a plain attribute
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__all__, __getattr__, __dir__ = lazy_names(__name__, _MODULES, globals(), extra=("numba_cache_dir",))
