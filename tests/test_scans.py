@@ -14,7 +14,8 @@ from pipeline.errors import StageError
 from pipeline.runner import run
 from pipeline.stages.load.scans import ScansParams
 from stages.errors import InputFileError
-from stages.io.scans import match_scans, read_matrix_poses, read_poses, read_scan_file, scan_file_indices
+from stages.io.scan_poses import read_matrix_poses, read_poses
+from stages.io.scans import match_scans, read_scan_file, scan_file_indices
 from stages.model import GROUND, IGNORED, OBSTACLE
 from stages.transform.lidar import ScanMapBuilder, build_scan_map, load_scan_sequence
 

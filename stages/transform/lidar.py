@@ -29,7 +29,8 @@ import numpy as np
 
 from ..classify.height import height_band_classes, reference_heights
 from ..errors import InputFileError
-from ..io.scans import list_scan_files, match_scans, read_poses, read_scan_file
+from ..io.scan_poses import read_poses
+from ..io.scans import list_scan_files, match_scans, read_scan_file
 from ..model import GROUND, IGNORED, OBSTACLE, PointMap
 from ..progress import ProgressCallback, tracked
 from .floor import estimate_floor_height, find_floor
@@ -287,7 +288,7 @@ def load_scan_sequence(folder: str | Path, poses: str | Path, *, pattern: str = 
         The scans; ``pattern`` globs their names.
     poses : str or Path
         The pose file, body → world (``pose_format``, ``times_path``, ``pose_columns``: see
-        :func:`stages.io.scans.read_poses`).
+        :func:`stages.io.scan_poses.read_poses`).
     match, timestamp_tolerance
         How scans find their poses (:func:`stages.io.scans.match_scans`; seconds).
     sensor_to_body : (4, 4) float, optional

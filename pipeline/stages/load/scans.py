@@ -120,7 +120,7 @@ class ScansParams(LidarFilterParams):
         if self.pose_columns is not None:
             if self.pose_format not in ("auto", "columns"):
                 raise ValueError(f"'pose_columns' only applies to pose_format 'columns' (got {self.pose_format!r})")
-            from stages.io.scans import POSE_ROLES
+            from stages.io.scan_poses import POSE_ROLES
 
             unknown = sorted(set(self.pose_columns) - set(POSE_ROLES))
             if unknown:
