@@ -1,12 +1,12 @@
 """Synthetic data with exact ground truth. :func:`generate` (``load.synthetic``) builds a procedural
 building of rooms, doorways and furniture (:mod:`~stages.synthetic.building`,
-:mod:`~stages.synthetic.furniture`, :mod:`~stages.synthetic.path`), renders Kinect-like depth frames, casts
-laser scans and samples ORB-like feature points from a camera loop through it
-(:mod:`~stages.synthetic.sensors`), and rasterises its exact occupancy for a robot's height band
-(:mod:`~stages.synthetic.truth`). :func:`make_room_dump` (``load.synthetic_room``,
-:mod:`~stages.synthetic.room`) is the small ORB-SLAM-style dump of one room with boxes, written by
-:func:`write_orbslam_dump`. Everything is deterministic for a seed; Open3D is imported only when a
-scene is cast.
+:mod:`~stages.synthetic.furniture`, :mod:`~stages.synthetic.path`), renders Kinect-like depth frames and
+casts laser scans (:mod:`~stages.synthetic.sensors`) and samples ORB-like feature points
+(:mod:`~stages.synthetic.features`) from a camera loop through it, and rasterises its exact occupancy
+for a robot's height band (:mod:`~stages.synthetic.truth`). :func:`make_room_dump`
+(``load.synthetic_room``, :mod:`~stages.synthetic.room`) is the small ORB-SLAM-style dump of one room
+with boxes, written by :func:`write_orbslam_dump`. Everything is deterministic for a seed; Open3D is
+imported only when a scene is cast.
 """
 
 from .building import (
@@ -20,6 +20,7 @@ from .building import (
     scene_mesh,
     scene_mesh_arrays,
 )
+from .features import feature_map, observe_features, sample_edge_features
 from .furniture import Piece, door_approaches, place_furniture, place_sockets
 from .generate import Generated, generate
 from .layout import LATTICE, OFFSET, SLAB, WALL_THICKNESS, RoomLayout, room_layout, room_order, snap
@@ -35,15 +36,7 @@ from .room import (
     rotation_to_quaternion_xyzw,
     write_orbslam_dump,
 )
-from .sensors import (
-    DepthCamera,
-    cast_laser_scans,
-    depth_noise_sigma,
-    feature_map,
-    observe_features,
-    render_depth,
-    sample_edge_features,
-)
+from .sensors import DepthCamera, cast_laser_scans, depth_noise_sigma, render_depth
 from .truth import ObservedArea, ground_truth_cells, scene_geometry, ternary_of
 
 __all__ = [

@@ -1,8 +1,9 @@
 """``load.synthetic`` in one call: the procedural scene, the sensor data asked for, the exact ground truth.
 
 :func:`generate` makes the building (:func:`~stages.synthetic.building.make_scene`), its exact ground
-truth (:mod:`stages.synthetic.truth`) and, as asked, the depth frames, laser scans and sparse feature
-map (:mod:`stages.synthetic.sensors`), and records which cells the depth camera saw.
+truth (:mod:`stages.synthetic.truth`) and, as asked, the depth frames and laser scans
+(:mod:`stages.synthetic.sensors`) and the sparse feature map (:mod:`stages.synthetic.features`), and
+records which cells the depth camera saw.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import numpy as np
 
 from ..model import FREE, OCCUPIED, UNKNOWN, DepthFrames, LaserScans, PointMap, TernaryGrid
 from .building import Scene, make_scene, raycasting_scene
-from .sensors import DepthCamera, cast_laser_scans, feature_map, render_depth
+from .features import feature_map
+from .sensors import DepthCamera, cast_laser_scans, render_depth
 from .truth import ObservedArea, ground_truth_cells, observable_cells, scene_geometry, ternary_of
 
 # the default depth camera, a Kinect v1 (640 × 480): one instance (DepthCamera is frozen)
@@ -55,10 +57,12 @@ class Generated:
     observable: TernaryGrid | None = None  #: the obstacle surfaces only (insides of solids unknown)
 
 
-def _timed(timings: dict, key: str, make, *args, **kwargs):
+def _timed(timings: dict, report: dict, key: str, make, *args, **kwargs):
+    """``make(*args, **kwargs)``'s artifact; its report goes into ``report``, its seconds into ``timings``."""
     t0 = time.perf_counter()
-    out = make(*args, **kwargs)
+    out, rep = make(*args, **kwargs)
     timings[key] = time.perf_counter() - t0
+    report.update(rep)
     return out
 
 
@@ -72,6 +76,24 @@ def _truth_report(geometry, cells: np.ndarray, mask: np.ndarray) -> dict:
     return {"grid": f"{g.width}x{g.height}", "origin": f"{g.origin_x:.3f},{g.origin_y:.3f}",
             "truth_occupied": int((cells == OCCUPIED).sum()), "truth_free": int((cells == FREE).sum()),
             "observed_cells": int(mask.sum())}
+
+
+def _depth_frames(scene: Scene, rc, camera: DepthCamera, **options) -> tuple[DepthFrames, dict]:
+    """:func:`render_depth` of the scene as :class:`~stages.model.DepthFrames` (millimetres), and its report."""
+    images, report = render_depth(scene, rc, camera=camera, **options)
+    return DepthFrames(scene.times.copy(), scene.positions.copy(), scene.rotations.copy(), images, 1000.0,
+                       camera.fx, camera.fy, camera.cx, camera.cy), report
+
+
+def _observed_truth(scene: Scene, geometry, cells: np.ndarray, observed: ObservedArea, timings: dict,
+                    report: dict) -> tuple[np.ndarray, TernaryGrid]:
+    """The truth cells the depth camera saw and the observable truth; the report gets their counts."""
+    mask = observed.mask & (cells != UNKNOWN)
+    report.update(_truth_report(geometry, cells, mask))
+    report.update({f"{k}_s": round(v, 3) for k, v in timings.items()})
+    observable = ternary_of(observable_cells(cells), geometry, scene.positions[:, :2])
+    report["truth_observable_occupied"] = int((observable.cells == OCCUPIED).sum())
+    return mask, observable
 
 
 def generate(*, seed: int = 0, rooms_x: int = 2, rooms_y: int = 2, room_size_x: float = 4.5,
@@ -102,7 +124,7 @@ def generate(*, seed: int = 0, rooms_x: int = 2, rooms_y: int = 2, room_size_x: 
     laser_height, laser_beams, laser_fov_deg, laser_range_min, laser_range_max, laser_noise
         :func:`~stages.synthetic.sensors.cast_laser_scans` (metres, degrees).
     feature_spacing, feature_noise, outlier_fraction, feature_max_range, min_observations
-        :func:`~stages.synthetic.sensors.feature_map` (metres).
+        :func:`~stages.synthetic.features.feature_map` (metres).
     resolution, padding : float
         The ground-truth grid (metres per cell, metres).
     min_obstacle_height, max_obstacle_height : float
@@ -113,6 +135,15 @@ def generate(*, seed: int = 0, rooms_x: int = 2, rooms_y: int = 2, room_size_x: 
     Returns
     -------
     Generated
+
+    Examples
+    --------
+    One room (walls from -0.025 to 4.575 m by -0.025 to 4.075 m), two frames, a 4-beam laser: the truth
+    grid covers the building and 0.5 m around it in 5 cm cells from (-0.55, -0.55), 113 × 103 cells:
+
+    >>> g = generate(rooms_x=1, rooms_y=1, frames=2, laser_beams=4, make_depth=False, make_cloud=False)
+    >>> g.depth, g.cloud, g.scans.ranges.shape, g.report["laser_returns"], g.report["grid"], g.report["origin"]
+    (None, None, (2, 4), 8, '113x103', '-0.550,-0.550')
     """
     timings: dict = {}
     start = time.perf_counter()
@@ -130,26 +161,16 @@ def generate(*, seed: int = 0, rooms_x: int = 2, rooms_y: int = 2, room_size_x: 
     depth = scans = cloud = None
     observed = ObservedArea(geometry, (min_obstacle_height, max_obstacle_height))
     if make_depth:
-        images, rep = _timed(timings, "depth", render_depth, scene, rc, camera=camera, noise=depth_noise,
-                             missing_fraction=missing_fraction, max_incidence_deg=max_incidence_deg, seed=seed,
-                             observed=observed)
-        depth = DepthFrames(scene.times.copy(), scene.positions.copy(), scene.rotations.copy(), images, 1000.0,
-                            camera.fx, camera.fy, camera.cx, camera.cy)
-        report.update(rep)
+        depth = _timed(timings, report, "depth", _depth_frames, scene, rc, camera, noise=depth_noise,
+                       missing_fraction=missing_fraction, max_incidence_deg=max_incidence_deg, seed=seed,
+                       observed=observed)
     if make_scans:
-        scans, rep = _timed(timings, "scans", cast_laser_scans, scene, rc, height=laser_height, beams=laser_beams,
-                            fov_deg=laser_fov_deg, range_min=laser_range_min, range_max=laser_range_max,
-                            noise=laser_noise, seed=seed)
-        report.update(rep)
+        scans = _timed(timings, report, "scans", cast_laser_scans, scene, rc, height=laser_height,
+                       beams=laser_beams, fov_deg=laser_fov_deg, range_min=laser_range_min,
+                       range_max=laser_range_max, noise=laser_noise, seed=seed)
     if make_cloud:
-        cloud, rep = _timed(timings, "cloud", feature_map, scene, rc, _keyframes(frames, keyframes),
-                            spacing=feature_spacing, noise=feature_noise, outlier_fraction=outlier_fraction,
-                            max_range=feature_max_range, min_observations=min_observations, camera=camera,
-                            seed=seed)
-        report.update(rep)
-    mask = observed.mask & (cells != UNKNOWN)
-    report.update(_truth_report(geometry, cells, mask))
-    report.update({f"{k}_s": round(v, 3) for k, v in timings.items()})
-    observable = ternary_of(observable_cells(cells), geometry, scene.positions[:, :2])
-    report["truth_observable_occupied"] = int((observable.cells == OCCUPIED).sum())
+        cloud = _timed(timings, report, "cloud", feature_map, scene, rc, _keyframes(frames, keyframes),
+                       spacing=feature_spacing, noise=feature_noise, outlier_fraction=outlier_fraction,
+                       max_range=feature_max_range, min_observations=min_observations, camera=camera, seed=seed)
+    mask, observable = _observed_truth(scene, geometry, cells, observed, timings, report)
     return Generated(scene, cloud, depth, scans, truth, mask, report, observable)
