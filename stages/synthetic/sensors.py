@@ -51,6 +51,13 @@ class DepthCamera:
     depth_max: float = 6.0
 
 
+def _pixel_rays(camera: DepthCamera) -> tuple[np.ndarray, np.ndarray]:
+    """The camera-frame ray of every pixel, row-major, with z = 1 (``(H W, 3)``), and 1 / its length."""
+    u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
+    cam_dirs = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u)], -1).reshape(-1, 3)
+    return cam_dirs, (1.0 / np.linalg.norm(cam_dirs, axis=1)).astype(np.float32)
+
+
 def render_depth(scene: Scene, rc=None, *, camera: DepthCamera = DepthCamera(), noise: float = 1.0,
                  missing_fraction: float = 0.01, max_incidence_deg: float = 85.0, seed: int = 0,
                  observed: ObservedArea | None = None) -> tuple[np.ndarray, dict]:
@@ -82,8 +89,7 @@ def render_depth(scene: Scene, rc=None, *, camera: DepthCamera = DepthCamera(), 
 
     Examples
     --------
-    A 3 × 3 camera 2 m from a wall: every pixel is 2000 mm deep along the optical axis (the corner rays
-    are 2.03 m long):
+    A 3 × 3 camera 2 m from a wall: every pixel is 2000 mm deep (along the axis: corner rays are 2.03 m):
 
     >>> import dataclasses
     >>> from .building import make_scene
@@ -100,9 +106,7 @@ def render_depth(scene: Scene, rc=None, *, camera: DepthCamera = DepthCamera(), 
     rc = raycasting_scene(scene) if rc is None else rc
     rng = np.random.default_rng([seed, 1])
     h, w = camera.height, camera.width
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    cam_dirs = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u)], -1).reshape(-1, 3)
-    inv_norm = (1.0 / np.linalg.norm(cam_dirs, axis=1)).astype(np.float32)
+    cam_dirs, inv_norm = _pixel_rays(camera)
     # the observed area is taken from every 2nd pixel along both axes (rays 1-2 cm apart at 6 m)
     sub = ((np.arange(h)[:, None] % 2 == 0) & (np.arange(w)[None, :] % 2 == 0)).reshape(-1)
     n_frames = len(scene.positions)
