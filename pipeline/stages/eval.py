@@ -6,11 +6,13 @@ The algorithms are plain functions of :mod:`stages.eval` (:func:`stages.eval.com
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pipeline.params import OutputPath, StageParams, param
 from pipeline.registry import stage
-from stages.model import FileSet, TernaryGrid
+
+if TYPE_CHECKING:
+    from stages.model import TernaryGrid
 
 # stages.eval (OpenCV, scikit-image) is imported inside the run wrappers: listing or validating stages loads neither
 
@@ -43,6 +45,7 @@ class CompareParams(StageParams):
 def run_compare(inputs: dict, params: CompareParams) -> dict:
     from stages.eval.files import write_comparison
     from stages.eval.metrics import compare_maps, metrics_report
+    from stages.model import FileSet
 
     try:
         comparison = compare_maps(inputs["ternary"], inputs["reference"], align=params.align,
@@ -76,7 +79,9 @@ class NavigabilityParams(StageParams):
        sink=True, description="Plan paths (skimage MCP) between trajectory waypoints around obstacles inflated "
                               "by the robot radius; the traversable fraction of the trajectory + PNG")
 def run_navigability(inputs: dict, params: NavigabilityParams) -> dict:
-    from stages.eval.navigability import navigability, write_navigability
+    from stages.eval.navigability import navigability
+    from stages.eval.navigability_files import write_navigability
+    from stages.model import FileSet
     from stages.transform.observation_range import lengths_in_map_units
 
     ternary: TernaryGrid = inputs["ternary"]

@@ -2,26 +2,19 @@
 
 :func:`inflate_obstacles` grows the obstacles by the robot's radius; :func:`navigability` plans a path
 between consecutive trajectory waypoints around them (scikit-image ``MCP_Geometric``);
-:func:`path_occupancy` counts the occupied cells on the driven path itself.
+:func:`path_occupancy` counts the occupied cells on the driven path itself. The picture and the JSON of
+a result are :mod:`stages.eval.navigability_files`.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-from ..io.files import atomic_path
-from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
-from .files import _auto_upscale, _json_value
-
-PATH_BGR = (60, 170, 30)
-BLOCKED_BGR = (40, 40, 220)
-INFLATED_BGR = (190, 190, 235)
+from ..model import FREE, OCCUPIED, UNKNOWN, GridGeometry
 
 
 def trajectory_cells(geometry: GridGeometry, frame_xy: np.ndarray, *, samples_per_segment: int = 10) -> np.ndarray:
@@ -304,95 +297,3 @@ def navigability(cells: np.ndarray, geometry: GridGeometry, frame_xy: np.ndarray
               "segments": int(n_seg), "blocked_segments": int(n_seg - traversable.sum()),
               "blocked_waypoints": int((~ok_cell).sum())}
     return Navigability(fraction, wp, traversable, driven, planned, paths, blocked, report)
-
-
-def navigability_image(ternary: TernaryGrid, result: Navigability, *, upscale: int = 1) -> np.ndarray:
-    """The map with the inflated obstacles in pink, planned paths in green and the blocked segments of
-    the trajectory as red lines.
-
-    Parameters
-    ----------
-    ternary : TernaryGrid
-        The map planned on.
-    result : Navigability
-        :func:`navigability` of it.
-    upscale : int
-        Pixels per cell along each axis.
-
-    Returns
-    -------
-    (H * upscale, W * upscale, 3) uint8
-        BGR, row 0 = top.
-    """
-    from ..io.png import preview_image
-
-    img = preview_image(ternary, draw_trajectory=False)
-    inflated = result.blocked[::-1] & (ternary.cells[::-1] != OCCUPIED) & (ternary.cells[::-1] != UNKNOWN)
-    img[inflated] = INFLATED_BGR
-    if upscale > 1:
-        img = cv2.resize(img, None, fx=upscale, fy=upscale, interpolation=cv2.INTER_NEAREST)
-    g = ternary.geometry
-
-    def pixels(xy_cells: np.ndarray) -> np.ndarray:  # cell centres → sub-pixel image points (shift 4)
-        px = (xy_cells[:, 0] + 0.5) * upscale
-        py = (g.height - (xy_cells[:, 1] + 0.5)) * upscale
-        return np.rint(np.stack([px, py], axis=1) * 16).astype(np.int32).reshape(-1, 1, 2)
-
-    thickness = max(1, upscale // 2)
-    for path in result.paths:
-        cv2.polylines(img, [pixels(path)], False, PATH_BGR, thickness, cv2.LINE_AA, shift=4)
-    wp = (result.waypoints - [g.origin_x, g.origin_y]) / g.resolution - 0.5
-    for k in np.flatnonzero(~result.traversable):
-        cv2.polylines(img, [pixels(wp[k:k + 2])], False, BLOCKED_BGR, thickness + 1, cv2.LINE_AA, shift=4)
-    return img
-
-
-def navigability_record(result: Navigability, *, robot_radius: float, spacing: float, unknown_is_obstacle: bool,
-                        max_detour: float) -> dict:
-    """What the navigability JSON holds: the report, the settings and each segment's lengths.
-
-    Parameters
-    ----------
-    result : Navigability
-    robot_radius, spacing, unknown_is_obstacle, max_detour
-        The settings :func:`navigability` ran with (units).
-
-    Returns
-    -------
-    dict
-        JSON-ready (non-finite numbers → None).
-    """
-    return _json_value({**result.report, "robot_radius": robot_radius, "spacing": spacing,
-                        "unknown_is_obstacle": unknown_is_obstacle, "max_detour": max_detour,
-                        "segments_traversable": result.traversable.tolist(),
-                        "segment_driven_length": result.driven_length.round(4).tolist(),
-                        "segment_planned_length": [round(v, 4) if math.isfinite(v) else None
-                                                   for v in result.planned_length.tolist()]})
-
-
-def write_navigability(ternary: TernaryGrid, result: Navigability, image_path: str | Path,
-                       metrics_path: str | Path, **settings: object) -> tuple[Path, Path]:
-    """Write the navigability PNG (:func:`navigability_image`, about 1000 pixels across) and JSON
-    (:func:`navigability_record`), both atomically (both or neither).
-
-    Parameters
-    ----------
-    ternary : TernaryGrid
-    result : Navigability
-    image_path, metrics_path : path
-    **settings
-        ``robot_radius``, ``spacing``, ``unknown_is_obstacle``, ``max_detour``, for the JSON.
-
-    Returns
-    -------
-    image_path, metrics_path : Path
-    """
-    ok, png = cv2.imencode(".png", navigability_image(ternary, result, upscale=_auto_upscale(ternary.geometry)))
-    if not ok:
-        raise RuntimeError("OpenCV could not encode the navigability PNG")
-    record = navigability_record(result, **settings)
-    image_path, metrics_path = Path(image_path), Path(metrics_path)
-    with atomic_path(image_path) as tmp_png, atomic_path(metrics_path) as tmp_json:
-        tmp_png.write_bytes(png.tobytes())
-        tmp_json.write_text(json.dumps(record, indent=1) + "\n")
-    return image_path, metrics_path
