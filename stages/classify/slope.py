@@ -43,7 +43,9 @@ def slope_angles(points: np.ndarray, *, up: tuple[float, float, float] = (0.0, 0
     Returns
     -------
     (N,) float64
-        Angles, degrees in [0, 90]; NaN for points with too few neighbours (all NaN for < 3 points).
+        Angles, degrees in [0, 90]; all NaN for < 3 points, and NaN where a normal is not finite or not
+        unit length. A point with fewer than 3 neighbours gets no NaN: Open3D's exact solver gives it
+        (1, 0, 0), 90° for ``up`` = +z, so :func:`slope_classes` leaves it an obstacle.
 
     Examples
     --------
