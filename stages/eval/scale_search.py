@@ -160,6 +160,32 @@ def _parabola_peak(x: np.ndarray, y: np.ndarray) -> float:
     return float(-b / (2 * a)) if a < 0 else float(x[i])
 
 
+def _start_scales(map_grid: TernaryGrid, reference: TernaryGrid, scale_ratio: float, scale_step: float
+                  ) -> tuple[float, np.ndarray]:
+    """The known-area estimate of the scale, and the coarse search's scales within ``÷ / × scale_ratio``."""
+    start = math.sqrt(_known_area(reference) / _known_area(map_grid))
+    n = max(2, math.ceil(math.log(scale_ratio) / math.log1p(scale_step)))
+    return start, start * np.exp(np.linspace(-math.log(scale_ratio), math.log(scale_ratio), 2 * n + 1))
+
+
+def _refine_scale(maps: _ScaledMaps, ref_lattice: GridGeometry, ref_img: np.ndarray, found: tuple[float, np.ndarray],
+                  centre: np.ndarray, scale_step: float) -> tuple[float, np.ndarray, float]:
+    """``found`` (score, transform) refined at the reference's resolution: ECC at seven scales around its
+    scale, the parabola through their correlations, twice: (score, transform, scale).
+    """
+    score, transform = found
+    scale = math.sqrt(abs(np.linalg.det(transform[:2, :2])))
+    for sigma, divisions in ((1.0, 12), (0.5, 36)):  # a wide blur finds the peak, a narrow one sharpens it
+        fine = scale * np.exp(np.arange(-3, 4) * math.log1p(scale_step) / divisions)
+        results = [_ecc_at(maps, ref_lattice, ref_img, transform, float(s), centre, cv2.MOTION_EUCLIDEAN, 100,
+                           sigma) for s in fine]
+        scores = np.array([-1.0 if r is None else r[0] for r in results])
+        if scores.max() > -1:
+            score, transform = results[int(np.argmax(scores))]
+            scale = math.exp(_parabola_peak(np.log(fine), scores))
+    return score, transform, scale
+
+
 def align_by_image_scale(map_grid: TernaryGrid, reference: TernaryGrid, *, scale_ratio: float = 2.0,
                          scale_step: float = 0.1, angle_step_deg: float = 10.0,
                          motion: Literal["euclidean", "affine"] = "euclidean", min_score: float = 0.2
@@ -203,27 +229,31 @@ def align_by_image_scale(map_grid: TernaryGrid, reference: TernaryGrid, *, scale
     ------
     ValueError
         Bad search settings, maps without occupied cells, or no overlay correlating ``min_score``.
+
+    Examples
+    --------
+    A room in 5 cm cells, and its picture at 10 cm per pixel with a 4-pixel white margin (which puts
+    the known-area estimate at 14.1 pixels per metre): the search finds 10 pixels per metre, and the
+    map's origin at pixel (4, 4):
+
+    >>> from ..model import FREE, OCCUPIED
+    >>> c = np.full((16, 24), FREE, np.int8)
+    >>> c[0, :] = c[-1, :] = c[:, 0] = c[:, -1] = c[4:8, 4:9] = c[10:12, 14:20] = OCCUPIED
+    >>> grid = lambda c, res: TernaryGrid(GridGeometry(0.0, 0.0, res, c.shape[1], c.shape[0]), c, np.float32(c == 0))
+    >>> room, picture = grid(np.kron(c, np.ones((2, 2), np.int8)), 0.05), grid(np.pad(c, 4, constant_values=FREE), 1.0)
+    >>> _, report = align_by_image_scale(room, picture, scale_ratio=1.5, scale_step=0.2, angle_step_deg=90.0)
+    >>> round(report["scale_start"], 1), round(report["scale"], 2), np.round(report["translation"], 2).tolist()
+    (14.1, 10.0, [4.0, 4.0])
     """
     if not scale_ratio > 1 or not 0 < scale_step < 1:
         raise ValueError(f"scale_ratio must be > 1 and scale_step in (0, 1) (got {scale_ratio}, {scale_step})")
-    start = math.sqrt(_known_area(reference) / _known_area(map_grid))
-    n = max(2, math.ceil(math.log(scale_ratio) / math.log1p(scale_step)))
-    scales = start * np.exp(np.linspace(-math.log(scale_ratio), math.log(scale_ratio), 2 * n + 1))
+    start, scales = _start_scales(map_grid, reference, scale_ratio, scale_step)
     iy, ix = np.nonzero(map_grid.cells != UNKNOWN)
     centre = map_grid.geometry.cell_centres(np.stack([ix, iy], axis=1)).mean(axis=0)
     maps = _ScaledMaps(map_grid)
-    score, transform = _coarse(maps, reference, scales, angle_step_deg, centre)
     ref_lattice, ref_img = _structure_on_lattice(reference, reference.geometry.resolution)
-    coarse_scale = math.sqrt(abs(np.linalg.det(transform[:2, :2])))
-    scale = coarse_scale
-    for sigma, divisions in ((1.0, 12), (0.5, 36)):  # a wide blur finds the peak, a narrow one sharpens it
-        fine = scale * np.exp(np.arange(-3, 4) * math.log1p(scale_step) / divisions)
-        results = [_ecc_at(maps, ref_lattice, ref_img, transform, float(s), centre, cv2.MOTION_EUCLIDEAN, 100,
-                           sigma) for s in fine]
-        scores = np.array([-1.0 if r is None else r[0] for r in results])
-        if scores.max() > -1:
-            score, transform = results[int(np.argmax(scores))]
-            scale = math.exp(_parabola_peak(np.log(fine), scores))
+    coarse = _coarse(maps, reference, scales, angle_step_deg, centre)
+    score, transform, scale = _refine_scale(maps, ref_lattice, ref_img, coarse, centre, scale_step)
     motion_type = {"euclidean": cv2.MOTION_EUCLIDEAN, "affine": cv2.MOTION_AFFINE}[motion]
     found = _ecc_at(maps, ref_lattice, ref_img, transform, scale, centre, motion_type, 100, 1.0)
     if found is not None:
