@@ -108,11 +108,33 @@ def _track_points(lifted: np.ndarray, frame_of: np.ndarray, track_of: np.ndarray
     return points, obs_frame, obs_point
 
 
+def _map_points(results: list, *, match_frames: int, max_hamming: int, merge_distance: float,
+                min_observations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The frames' lifted keypoints chained into tracks, one map point per track: points, observations and
+    the report's counts.
+    """
+    n = len(results)
+    counts = np.array([len(r[0]) for r in results], np.int64)
+    lifted = np.concatenate([r[0] for r in results]) if counts.sum() else np.zeros((0, 3))
+    descriptors = np.concatenate([r[1] for r in results]) if counts.sum() else np.zeros((0, 32), np.uint8)
+    frame_of = np.repeat(np.arange(n), counts)
+    track_of, matches = match_tracks(frame_of, lifted, descriptors, match_frames=match_frames,
+                                     max_hamming=max_hamming, merge_distance=merge_distance)
+    points, obs_frame, obs_point = _track_points(lifted, frame_of, track_of, min_observations)
+    report = {"frames": n, "keypoints": int(sum(r[2] for r in results)), "lifted": int(counts.sum()),
+              "matches": matches, "map_points": int(len(points)), "observations": int(len(obs_frame))}
+    return points, obs_frame, obs_point, report
+
+
 def _keypoint_band(points: np.ndarray, obs_frame: np.ndarray, obs_point: np.ndarray, positions: np.ndarray,
-                   floor_samples: list, *, min_obstacle_height: float, max_obstacle_height: float,
+                   floor_samples: list, *, min_obstacle_height: float | None, max_obstacle_height: float | None,
                    height_reference: str, floor_height: float | None) -> tuple[np.ndarray, dict]:
-    """Classify the map points by the band; also return the report (``floor_height``, class counts)."""
+    """Classify the map points by the band (all OBSTACLE without one); also return the report
+    (``floor_height``, class counts).
+    """
     report: dict = {}
+    if min_obstacle_height is None or max_obstacle_height is None or not len(points):
+        return np.full(len(points), OBSTACLE, np.uint8), report
     sensor_z = None
     if height_reference == "floor":
         if floor_height is None:
@@ -152,10 +174,8 @@ def keypoint_map(sequence: RgbdSequence, color_paths: tuple[str, ...], *, depth:
         The colour image of each frame (:func:`stages.io.rgbd.list_color_frames`).
     depth, color : Intrinsics
         Pinhole intrinsics of the depth and the colour camera, pixels.
-    depth_scale : float
-        Raw depth units per metre.
-    depth_trunc : float
-        Farthest depth used, metres.
+    depth_scale, depth_trunc : float
+        Raw depth units per metre; the farthest depth used, metres.
     basis : (3, 3) float, optional
         ``map = basis @ world``; identity by default.
     nfeatures, fast_threshold : int
@@ -180,35 +200,38 @@ def keypoint_map(sequence: RgbdSequence, color_paths: tuple[str, ...], *, depth:
     report : dict
         ``frames``, ``keypoints`` (detected), ``lifted`` (with a depth), ``matches``, ``map_points``,
         ``observations``, ``fps``; with the band, its class counts and ``floor_height``.
+
+    Examples
+    --------
+    Two frames of one texture on a flat wall 1 m away, from one pose: each map point is seen twice, at z = 1:
+
+    >>> import tempfile, cv2
+    >>> from ..io.rgbd import RgbdSequence
+    >>> texture = np.kron(np.random.default_rng(0).integers(0, 2, (16, 16)), np.full((8, 8), 255)).astype(np.uint8)
+    >>> cam, wall = Intrinsics(100.0, 100.0, 64.0, 64.0), np.full((128, 128), 1000, np.uint16)
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     paths = [f"{folder}/{name}.png" for name in ("c0", "c1", "d0", "d1")]
+    ...     _ = [cv2.imwrite(path, texture if "/c" in path else wall) for path in paths]
+    ...     seq = RgbdSequence(tuple(paths[2:]), np.array([0.0, 1.0]), np.zeros((2, 3)), np.stack([np.eye(3)] * 2))
+    ...     cloud, report = keypoint_map(seq, tuple(paths[:2]), depth=cam, color=cam, depth_scale=1000.0, threads=1)
+    >>> report["lifted"], report["map_points"], report["observations"], set(cloud.points[:, 2].tolist())
+    (92, 46, 92, {1.0})
     """
     start = time.perf_counter()
     n = len(sequence.depth_paths)
-    if n == 0:
-        raise ValueError("the sequence has no frames")
-    if len(color_paths) != n:
-        raise ValueError(f"{len(color_paths)} colour images for {n} depth frames")
+    if n == 0 or len(color_paths) != n:
+        raise ValueError(f"{len(color_paths)} colour images for {n} depth frames (need one per frame, and a frame)")
     positions, rotations = poses_in_map(sequence, basis)
     results = _keypoint_frames(sequence, color_paths, positions, rotations, depth=depth, color=color,
-                               depth_scale=depth_scale, depth_trunc=depth_trunc,
+                               depth_scale=depth_scale, depth_trunc=depth_trunc, threads=threads, progress=progress,
                                orb={"nfeatures": nfeatures, "fast_threshold": fast_threshold},
-                               sampling={"window": window, "max_depth_step": max_depth_step},
-                               threads=threads, progress=progress)
-    counts = np.array([len(r[0]) for r in results], np.int64)
-    lifted = np.concatenate([r[0] for r in results]) if counts.sum() else np.zeros((0, 3))
-    descriptors = np.concatenate([r[1] for r in results]) if counts.sum() else np.zeros((0, 32), np.uint8)
-    frame_of = np.repeat(np.arange(n), counts)
-    track_of, matches = match_tracks(frame_of, lifted, descriptors, match_frames=match_frames,
-                                     max_hamming=max_hamming, merge_distance=merge_distance)
-    points, obs_frame, obs_point = _track_points(lifted, frame_of, track_of, min_observations)
-    report = {"frames": n, "keypoints": int(sum(r[2] for r in results)), "lifted": int(counts.sum()),
-              "matches": matches, "map_points": int(len(points)), "observations": int(len(obs_frame))}
-    classes = np.full(len(points), OBSTACLE, np.uint8)
-    if min_obstacle_height is not None and max_obstacle_height is not None and len(points):
-        classes, band = _keypoint_band(points, obs_frame, obs_point, positions, [r[3] for r in results],
-                                       min_obstacle_height=min_obstacle_height,
-                                       max_obstacle_height=max_obstacle_height,
-                                       height_reference=height_reference, floor_height=floor_height)
-        report.update(band)
+                               sampling={"window": window, "max_depth_step": max_depth_step})
+    points, obs_frame, obs_point, report = _map_points(results, match_frames=match_frames, max_hamming=max_hamming,
+                                                       merge_distance=merge_distance, min_observations=min_observations)
+    classes, band = _keypoint_band(points, obs_frame, obs_point, positions, [r[3] for r in results],
+                                   min_obstacle_height=min_obstacle_height, max_obstacle_height=max_obstacle_height,
+                                   height_reference=height_reference, floor_height=floor_height)
+    report.update(band)
     cloud = PointMap(sequence.times.astype(np.float64), positions, rotations, points, classes, obs_frame, obs_point,
                      up="+z", units="m")
     report["fps"] = round(n / max(time.perf_counter() - start, 1e-9), 1)
