@@ -70,6 +70,14 @@ def test_a_point_without_neighbours_stays_vertical() -> None:
     assert slope_angles(cloud, radius=1.5, max_nn=10).tolist() == [0.0, 0.0, 0.0, 0.0, 90.0]
 
 
+def test_up_is_normalised_in_float64_whatever_its_dtype() -> None:
+    # a float32 up gives the angles of the same numbers in float64 (a float32 norm was ~1e-6° off)
+    ramp = np.array([[x, y, x * np.tan(np.radians(30.0))] for x in range(3) for y in range(3)])
+    up = np.array([0.0, 0.6, 0.8], np.float32)
+    expected = slope_angles(ramp, up=up.astype(np.float64), max_nn=4)
+    assert slope_angles(ramp, up=up, max_nn=4).tolist() == expected.tolist()
+
+
 # -- slope_classes --------------------------------------------------------------------------------------
 
 
@@ -128,6 +136,20 @@ def test_per_frame_angles_skip_nan_angles() -> None:
     theta_sum, votes = per_frame_slope_angles(cloud.select_points(np.arange(9, 18)), radius=1.5, max_nn=30,
                                               min_points=2)
     assert np.isfinite(theta_sum).all() and votes.tolist() == [3, 3, 2, 3, 2, 2, 2, 2, 2]
+
+
+def test_per_frame_search_and_default_min_points() -> None:
+    # one frame of the 4 x 5 floor and the point above it (21 points), one of 10 floor points: with max_nn = 21
+    # the first frame's floor points see the high point (90°, as slope_angles); the default min_points is
+    # 10, so the second frame (exactly 10) votes, 0° (its 10 points are all floor)
+    points = np.vstack([_patch(4, 5), [[1.5, 2.0, 10.0]]])
+    obs_frame = np.repeat(np.arange(2, dtype=np.int32), [21, 10])
+    obs_point = np.r_[np.arange(21), np.arange(10)].astype(np.int32)
+    cloud = PointMap(np.zeros(2), np.zeros((2, 3)), np.repeat(np.eye(3)[None], 2, 0), points,
+                     np.zeros(21, np.uint8), obs_frame, obs_point)
+    theta_sum, votes = per_frame_slope_angles(cloud, radius=None, max_nn=21)
+    assert votes.tolist() == [2] * 10 + [1] * 11
+    np.testing.assert_allclose(theta_sum[:20], [90.0] * 20, atol=1e-6)
 
 
 @pytest.mark.parametrize(("theta_sum", "votes", "mean"), [

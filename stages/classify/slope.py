@@ -65,7 +65,8 @@ def slope_angles(points: np.ndarray, *, up: tuple[float, float, float] = (0.0, 0
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pcd.estimate_normals(_search_param(radius, max_nn), fast_normal_computation=False)
     normals = np.asarray(pcd.normals)
-    up = np.asarray(up, np.float64) / np.linalg.norm(up)
+    up = np.asarray(up, np.float64)
+    up = up / np.linalg.norm(up)
     cos = np.abs(normals @ up)
     theta = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
     theta[~np.isfinite(normals).all(axis=1) | (np.linalg.norm(normals, axis=1) < 0.5)] = np.nan
