@@ -26,7 +26,18 @@ from .._lazy import lazy_names
 
 
 def numba_cache_dir() -> str:
-    """Where numba keeps the compiled kernels: ``$NUMBA_CACHE_DIR``, else ``<user cache>/cloudgrid/numba``."""
+    """Where numba keeps the compiled kernels: ``$NUMBA_CACHE_DIR``, else ``<user cache>/cloudgrid/numba``.
+
+    Examples
+    --------
+    >>> from unittest import mock
+    >>> with mock.patch.dict(os.environ, {"NUMBA_CACHE_DIR": "/fast/numba"}):
+    ...     numba_cache_dir()
+    '/fast/numba'
+    >>> with mock.patch.dict(os.environ, {"NUMBA_CACHE_DIR": "", "XDG_CACHE_HOME": "/home/me/.cache"}):
+    ...     numba_cache_dir()
+    '/home/me/.cache/cloudgrid/numba'
+    """
     return os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "cloudgrid", "numba")
 

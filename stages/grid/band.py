@@ -99,6 +99,19 @@ def count_observations_band(cloud: PointMap, geometry: GridGeometry, *, z_lo: fl
     report : dict
         ``rays``, ``skipped_outside``, ``grid``, and ``band_cells`` / ``off_band_cells``: ray cells (end
         cells excluded) that got a visit, and that did not because the segment was outside the band.
+
+    Examples
+    --------
+    A sensor 1 m up at x = 0.5 sees an obstacle at x = 3.5, z = 0.4 on a row of four 1 m cells. The ray
+    descends 0.2 m per metre: over cells 0 and 1 it is above the band [0.2, 0.6] (z from 1.0 to 0.7),
+    over cell 2 it enters it (0.7 to 0.5), cell 3 is its end:
+
+    >>> cloud = PointMap(np.zeros(1), np.array([[0.5, 0.5, 1.0]]), np.eye(3)[None], np.array([[3.5, 0.5, 0.4]]),
+    ...                  np.full(1, OBSTACLE, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> geometry = GridGeometry(0.0, 0.0, 1.0, 4, 1)
+    >>> counters, report = count_observations_band(cloud, geometry, z_lo=0.2, z_hi=0.6, threads=1)
+    >>> counters.visit.tolist(), counters.occupied.tolist(), report["band_cells"], report["off_band_cells"]
+    ([[0, 0, 1, 1]], [[0, 0, 0, 1]], 1, 2)
     """
     if geometry.width * geometry.height > MAX_CELLS:
         raise ValueError(f"grid of {geometry.width}x{geometry.height} cells is too large (max {MAX_CELLS})")
@@ -177,6 +190,19 @@ def map_logodds_band(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z_
         As :func:`~stages.grid.map_logodds`.
     report : dict
         As :func:`~stages.grid.map_logodds`.
+
+    Examples
+    --------
+    A sensor 1 m up at x = 0.5 sees an obstacle at x = 3.5, z = 0.4 on a row of four 1 m cells. The ray
+    descends 0.2 m per metre: over cells 0 and 1 it is above the band [0.2, 0.6] (z from 1.0 to 0.7),
+    over cell 2 it enters it (0.7 to 0.5), cell 3 is its end:
+
+    >>> cloud = PointMap(np.zeros(1), np.array([[0.5, 0.5, 1.0]]), np.eye(3)[None], np.array([[3.5, 0.5, 0.4]]),
+    ...                  np.full(1, OBSTACLE, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> geometry = GridGeometry(0.0, 0.0, 1.0, 4, 1)
+    >>> logodds, observed, report = map_logodds_band(cloud, geometry, z_lo=0.2, z_hi=0.6)
+    >>> logodds.tolist(), observed.tolist(), report["free_updates"]
+    ([[0.0, 0.0, -1.0, 1.0]], [[False, False, True, True]], 1)
     """
     clear = z_max if clear_range is None else clear_range
     beams = _cloud_beams_3d(cloud, z_max=z_max, clear_range=clear)

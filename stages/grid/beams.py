@@ -101,6 +101,17 @@ def beams_from_scans(scans: LaserScans, geometry: GridGeometry, *, z_max: float,
     -------
     Beams
         One beam per return or cleared reading; ``counts`` has ``hits``, ``clears``, ``skipped``.
+
+    Examples
+    --------
+    Four beams a quarter turn apart from the centre of a 5 × 5 grid of 1 m cells: a return at 1 m
+    (east), a no-return and a reading beyond ``z_max`` cleared for 2 m (north, west), a NaN skipped:
+
+    >>> scans = LaserScans(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None],
+    ...                    np.array([[1.0, np.inf, 7.0, np.nan]], np.float32), 0.0, np.pi / 2, 0.1, 8.0)
+    >>> beams = beams_from_scans(scans, GridGeometry(-2.5, -2.5, 1.0, 5, 5), z_max=6.0, clear_range=2.0)
+    >>> beams.origin_cells.tolist(), beams.end_cells.tolist(), beams.kind.tolist(), beams.indptr.tolist()
+    ([[2, 2]], [[3, 2], [2, 4], [0, 2]], [0, 1, 1], [0, 3])
     """
     length, hit = scan_beam_lengths(scans, z_max=z_max, clear_range=clear_range)
     use = np.isfinite(length)
