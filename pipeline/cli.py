@@ -5,26 +5,23 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
-from importlib import resources
 from pathlib import Path
 
-import yaml
-
-from stages.io.files import atomic_write_text
-
 from . import __version__
-from .config import load_config
 from .errors import CloudgridError, ConfigError, InputFileError
-from .progress import set_progress
-from .registry import all_stages, did_you_mean
-from .runner import metrics_table, run_pipeline
-from .staging import describe_os_error
+
+# every other import is made by the command that needs it: ``--help`` and ``stages`` load neither pydantic,
+# YAML nor NumPy, ``validate`` no NumPy (tests/test_startup.py checks it)
 
 DEMO_CONFIG = "demo.yaml"
 
 
 def demo_config() -> dict:
     """The embedded default pipeline (a generated scene; paths relative to the working directory)."""
+    from importlib import resources
+
+    import yaml
+
     return yaml.safe_load(resources.files("pipeline").joinpath(DEMO_CONFIG).read_text())
 
 
@@ -117,6 +114,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def print_stages(name: str | None = None, *, markdown: bool = False) -> int:
+    from .registry import all_stages, did_you_mean
     from .stage_docs import markdown_reference, text_reference
 
     registry = all_stages()
@@ -128,6 +126,8 @@ def print_stages(name: str | None = None, *, markdown: bool = False) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
+    from .config import load_config
+
     cfg = load_config(args.config, overrides=args.overrides, output_dir=args.output_dir, cache_dir=args.cache_dir)
     print(f"{args.config}: ok ({len(cfg.stages)} stages: "
           f"{' → '.join(s.name for s in cfg.stages)}; output_dir {cfg.output_dir})")
@@ -135,6 +135,7 @@ def _validate(args: argparse.Namespace) -> int:
 
 
 def _online(args: argparse.Namespace) -> int:
+    from .config import load_config
     from .online import run_online
 
     if args.snapshot_every < 0 or args.rebuild_every < 0 or args.pose_tolerance < 0:
@@ -191,6 +192,12 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from stages.io.files import atomic_write_text
+
+    from .config import load_config
+    from .progress import set_progress
+    from .runner import metrics_table, run_pipeline
+
     set_progress(getattr(args, "progress", None))
     config = args.config if args.command == "run" and args.config else demo_config()
     cfg = load_config(config, overrides=args.overrides, output_dir=args.output_dir, cache_dir=args.cache_dir)
@@ -233,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"cloudgrid: error: {line}", file=sys.stderr)
         return 2 if args.command == "validate" else 1
     except OSError as exc:  # a disk error outside a run's stages (metrics.md, compare's outputs)
+        from .staging import describe_os_error
+
         print(f"cloudgrid: error: {describe_os_error(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

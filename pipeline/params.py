@@ -8,14 +8,19 @@ checks it exists, and the cache keys it by content.
 
 from __future__ import annotations
 
+import math
 import typing
 from typing import Annotated, Any, ClassVar, Literal
 
-import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
-#: refuse grids that would not fit in memory: the one bound of every grid stage
-from stages.grid.geometry import MAX_CELLS
+# No NumPy here, nor anything that imports it: ``cloudgrid validate`` checks params without loading it.
+
+#: refuse grids that would not fit in memory: the one bound of every grid stage. The same numbers as
+#: ``stages.grid.geometry.MAX_CELLS`` and ``LOGODDS_MAX_CELLS`` (that module imports NumPy);
+#: tests/test_startup_imports.py checks they agree
+MAX_CELLS = 400_000_000
+LOGODDS_MAX_CELLS = 100_000_000
 
 
 class StageParams(BaseModel):
@@ -81,8 +86,7 @@ def path_role(model: type[BaseModel], name: str) -> str | None:
 def check_vector(name: str, value: tuple[float, float, float] | None) -> None:
     """A direction param must be finite and non-zero."""
     if value is not None:
-        v = np.asarray(value, np.float64)
-        if not np.isfinite(v).all() or np.linalg.norm(v) < 1e-9:
+        if not all(math.isfinite(c) for c in value) or math.hypot(*value) < 1e-9:
             raise ValueError(f"'{name}' must be a finite non-zero vector (got {value})")
 
 

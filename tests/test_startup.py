@@ -3,7 +3,9 @@
 Each command runs in a fresh interpreter through a small runner that calls ``pipeline.cli.main`` and then
 writes ``sorted(sys.modules)`` to a file. ``cloudgrid --help``, ``stages``, ``validate`` and a fully cached
 run must not have imported Open3D, OpenCV, scikit-image, numba, SciPy or rich: those load inside the stage
-(or library function) that uses them. No timing here; ``bench/speed.py`` times the commands.
+(or library function) that uses them. ``--help``, ``stages`` and ``validate`` import no NumPy either
+(declarations import it inside their run wrappers; params validators do without it), and ``--help`` no
+pydantic. No timing here; ``bench/speed.py`` times the commands.
 """
 
 from __future__ import annotations
@@ -92,6 +94,16 @@ def run_fresh(tmp_path: Path, *argv: str, preload: str = "") -> tuple[int, list[
     return record["code"], record["modules"], proc.stdout
 
 
+def without_map_server(config: Path) -> Path:
+    """The same pipeline without ``export.map_server``: its threshold check loads NumPy (the Nav2 loader's
+    float32 rules, :mod:`stages.io.map_thresholds`), the one validator that does."""
+    data = yaml.safe_load(config.read_text())
+    data["stages"] = [s for s in data["stages"] if s["stage"] != "export.map_server"]
+    out = config.with_name("no_map_server.yaml")
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    return out
+
+
 def heavy_in(modules: list[str]) -> list[str]:
     # (the stand-in for open3d.visualization.draw_plotly that ``import pipeline`` installs is no import of Open3D)
     return sorted({m.split(".")[0] for m in modules if m.split(".")[0] in HEAVY and m != STAND_IN})
@@ -106,6 +118,28 @@ def test_listing_and_validating_import_no_heavy_library(tmp_path, request, argv)
     assert code == 0
     assert heavy_in(modules) == []
     assert "pipeline.stages.grid" in modules or argv == ("--help",)  # the registry scan did run
+    if argv != ("validate", "configs/kitti00.yaml"):  # (its export.map_server loads NumPy: see below)
+        assert "numpy" not in modules
+    if argv == ("--help",):
+        assert "pydantic" not in modules and "yaml" not in modules
+
+
+def test_validating_imports_no_numpy(tmp_path):
+    """Every built-in declaration is imported (the registry scan) and a pipeline of ORB loading, both
+    classifiers, counters, smoothing, log-odds, thresholds and the NPZ exporter validated, without NumPy."""
+    config = without_map_server(write_small_dump(tmp_path))
+    code, modules, stdout = run_fresh(tmp_path, "validate", str(config))
+    assert code == 0 and ": ok (11 stages" in stdout, stdout
+    assert "pipeline.stages.load.rgbd" in modules and "pipeline.stages.load.scans" in modules
+    assert "numpy" not in modules and heavy_in(modules) == []
+
+
+def test_validating_map_server_thresholds_loads_numpy(tmp_path):
+    """The exception, pinned so that it is known: export.map_server's thresholds are checked with the Nav2
+    loader's rules in NumPy (float32 like Nav2 jazzy)."""
+    code, modules, _ = run_fresh(tmp_path, "validate", str(write_small_dump(tmp_path)))
+    assert code == 0
+    assert "numpy" in modules and "stages.io.map_thresholds" in modules
 
 
 def test_the_check_sees_an_eager_import(tmp_path):

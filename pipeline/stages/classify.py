@@ -3,15 +3,17 @@ algorithms are in :mod:`stages.classify`."""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pipeline.params import HeightBandParams, StageParams, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
 
-# the library functions are imported inside the run wrappers: listing or validating stages loads none of them
-from stages.transform.observation_range import lengths_in_map_units, metres_per_unit
+if TYPE_CHECKING:
+    from stages.model import PointMap
+
+# the library functions (and with them NumPy) are imported inside the run wrappers: listing or validating
+# stages loads none of them
 
 #: the units of a stage's lengths (issue 10: a monocular map's metres need its scale)
 LENGTH_UNITS_HELP = ("units of {}: map (the cloud's own units: SLAM units for a monocular map) or m (metres, "
@@ -21,6 +23,8 @@ _NO_SCALE = (": give load.orbslam its 'scale', or align the cloud to metric pose
 
 
 def _in_map_units(cloud: PointMap, units: str, **lengths: float | None) -> dict:
+    from stages.transform.observation_range import lengths_in_map_units, metres_per_unit
+
     return lengths_in_map_units(lengths, units=units, metres_per_unit=metres_per_unit(cloud), context=_NO_SCALE)
 
 
@@ -52,6 +56,7 @@ class HeightParams(HeightBandParams):
        description="Height band: below min → ground (visits only), between → obstacle, above max → ignored")
 def run_height(inputs: dict, params: HeightParams) -> dict:
     from stages.classify.height import class_counts, height_band_classes, point_heights
+    from stages.model import IGNORED
 
     cloud: PointMap = inputs["cloud"]
     _need_ground_frame(cloud)
@@ -90,6 +95,7 @@ class SlopeParams(StageParams):
 def run_slope(inputs: dict, params: SlopeParams) -> dict:
     from stages.classify.height import class_counts
     from stages.classify.slope import mean_slope_angles, per_frame_slope_angles, slope_angles, slope_classes
+    from stages.model import GROUND, OBSTACLE
 
     cloud: PointMap = inputs["cloud"]
     _need_ground_frame(cloud)

@@ -6,14 +6,15 @@ The writers are plain functions of :mod:`stages.io.map_writer` and :mod:`stages.
 from __future__ import annotations
 
 import os
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import model_validator
 
 from pipeline.params import OutputPath, StageParams, param
 from pipeline.registry import stage
-from stages.io.map_thresholds import check_scale_thresholds, check_trinary_thresholds, saver_thresholds
-from stages.model import CounterGrid, FileSet, TernaryGrid
+
+if TYPE_CHECKING:
+    from stages.model import CounterGrid, TernaryGrid
 
 # the writers are imported inside the run wrappers: listing or validating stages loads none of them
 
@@ -35,6 +36,8 @@ class MapServerParams(StageParams):
 
     @model_validator(mode="after")
     def _thresholds(self) -> MapServerParams:
+        from stages.io.map_thresholds import check_scale_thresholds, check_trinary_thresholds, saver_thresholds
+
         free, occupied = saver_thresholds(self.mode, self.free_thresh, self.occupied_thresh)
         if self.mode == "trinary":
             check_trinary_thresholds(free, occupied)
@@ -47,6 +50,7 @@ class MapServerParams(StageParams):
        sink=True, description="ROS map_server / Nav2 PGM + YAML (origin = lower-left pixel, rows flipped)")
 def run_map_server(inputs: dict, params: MapServerParams) -> dict:
     from stages.io.map_writer import write_map_server
+    from stages.model import FileSet
 
     ternary: TernaryGrid = inputs["ternary"]
     yaml_path, image_path = write_map_server(ternary, params.path, mode=params.mode, negate=params.negate,
@@ -66,6 +70,7 @@ class PngParams(StageParams):
        description="PNG preview of the ternary map with the trajectory drawn on it")
 def run_png(inputs: dict, params: PngParams) -> dict:
     from stages.io.png import preview_image, write_png
+    from stages.model import FileSet
 
     ternary: TernaryGrid = inputs["ternary"]
     upscale = params.upscale or max(1, min(16, 1000 // max(ternary.geometry.width, ternary.geometry.height)))
@@ -82,6 +87,7 @@ class NpzParams(StageParams):
        description="NPZ with visit/occupied counters, p_free, the ternary cells and the grid geometry")
 def run_npz(inputs: dict, params: NpzParams) -> dict:
     from stages.io.map_writer import write_map_npz
+    from stages.model import FileSet
 
     ternary: TernaryGrid = inputs["ternary"]
     counters: CounterGrid | None = inputs.get("counters")

@@ -3,13 +3,15 @@ links between points and the frames observing them. The algorithms are in :mod:`
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import model_validator
 
 from pipeline.params import StageParams, param
 from pipeline.registry import stage
-from stages.model import PointMap
+
+if TYPE_CHECKING:
+    from stages.model import PointMap
 
 # the library functions are imported inside the run wrappers: listing or validating stages loads none of them
 

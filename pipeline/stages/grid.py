@@ -5,19 +5,21 @@ points with the log-odds inverse range sensor model (``grid.logodds``). The algo
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar, Literal
+from typing import TYPE_CHECKING, ClassVar, Literal
 
-import numpy as np
 from pydantic import model_validator
 
-from pipeline.params import ExtentParams, HeightBandParams, param
+from pipeline.params import LOGODDS_MAX_CELLS, ExtentParams, HeightBandParams, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.grid.geometry import LOGODDS_MAX_CELLS, fixed_geometry
-from stages.model import GridGeometry, LaserScans, PointMap, ProbabilityGrid
-from stages.transform.observation_range import metres_per_unit
 
-# the kernels (numba) are imported inside the run wrappers: listing or validating stages loads none of them
+if TYPE_CHECKING:
+    import numpy as np
+
+    from stages.model import GridGeometry, LaserScans, PointMap
+
+# the kernels (numba), and NumPy, are imported inside the run wrappers: listing or validating stages loads
+# none of them
 
 # -- band free space (both stages) ---------------------------------------------------------------------
 
@@ -49,8 +51,10 @@ class FreeSpaceParams(HeightBandParams):
 
 def _band(cloud: PointMap, params: FreeSpaceParams) -> tuple[float, float, dict]:
     """Map z of the band for ``free_space: band`` and its report."""
+    import numpy as np
+
     from stages.grid.band import band_limits
-    from stages.transform.observation_range import lengths_in_map_units
+    from stages.transform.observation_range import lengths_in_map_units, metres_per_unit
 
     band = lengths_in_map_units({"min_obstacle_height": params.min_obstacle_height,
                                  "max_obstacle_height": params.max_obstacle_height,
@@ -97,6 +101,8 @@ class CountersParams(ExtentParams, FreeSpaceParams):
 
 
 def _check_counters_cloud(cloud: PointMap) -> None:
+    import numpy as np
+
     if cloud.up != "+z":
         raise ValueError(f"cloud is not in the z-up ground frame (up is {cloud.up!r}); "
                          "add a transform.ground_frame stage before it")
@@ -113,8 +119,10 @@ def _check_counters_cloud(cloud: PointMap) -> None:
        description="Bresenham ray casting of keyframe→point rays into visit/occupied counters")
 def run_counters(inputs: dict, params: CountersParams) -> dict:
     from stages.grid.counters import count_observations, counter_geometry
+    from stages.grid.geometry import fixed_geometry
     from stages.grid.partition import count_partitioned, partition_executor
     from stages.grid.slabs import count_observations_column
+    from stages.transform.observation_range import metres_per_unit
 
     cloud: PointMap = inputs["cloud"]
     _check_counters_cloud(cloud)
@@ -182,6 +190,8 @@ class LogOddsParams(ExtentParams, FreeSpaceParams):
 
 
 def _check_finite_poses(what: str, positions: np.ndarray, rotations: np.ndarray) -> None:
+    import numpy as np
+
     bad = ~(np.isfinite(positions).all(axis=1) & np.isfinite(rotations).all(axis=(1, 2)))
     if bad.any():
         raise ValueError(f"{what} {int(np.flatnonzero(bad)[0])} has a non-finite pose")
@@ -216,6 +226,7 @@ def _logodds_source(inputs: dict, params: LogOddsParams) -> tuple[str, LaserScan
 
 
 def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridGeometry:
+    from stages.grid.geometry import fixed_geometry
     from stages.grid.logodds import logodds_geometry
 
     if params.extent == "fixed":
@@ -236,6 +247,8 @@ def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridG
 def run_logodds(inputs: dict, params: LogOddsParams) -> dict:
     from stages.grid.logodds import map_logodds, probability_from_logodds
     from stages.grid.slabs import map_logodds_slabs
+    from stages.model import ProbabilityGrid
+    from stages.transform.observation_range import metres_per_unit
 
     which, source, frame_xy = _logodds_source(inputs, params)
     geometry = _logodds_grid(source, params)

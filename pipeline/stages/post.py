@@ -5,14 +5,13 @@ from __future__ import annotations
 
 from typing import Literal
 
-import numpy as np
 from pydantic import model_validator
 
 from pipeline.params import StageParams, param
 from pipeline.registry import stage
-from stages.model import FREE, OCCUPIED, UNKNOWN, CounterGrid, ProbabilityGrid, TernaryGrid
 
-# the library functions are imported inside the run wrappers: listing or validating stages loads none of them
+# the library functions (and NumPy, stages.model) are imported inside the run wrappers: listing or
+# validating stages loads none of them
 
 # -- post.probability, post.threshold -------------------------------------------------------------------
 
@@ -24,6 +23,9 @@ class ProbabilityParams(StageParams):
 @stage("post.probability", version=1, params=ProbabilityParams, inputs=("counters",), outputs=("probability",),
        description="p_free = 1 - occupied/visit; cells rays only crossed are free, unvisited unknown")
 def run_probability(inputs: dict, params: ProbabilityParams) -> dict:
+    import numpy as np
+
+    from stages.model import CounterGrid, ProbabilityGrid
     from stages.post.probability import free_probability
 
     counters: CounterGrid = inputs["counters"]
@@ -48,6 +50,7 @@ class ThresholdParams(StageParams):
 @stage("post.threshold", version=1, params=ThresholdParams, inputs=("probability",), outputs=("ternary",),
        description="Ternary map from p_free: free >= free_thresh, occupied < occupied_thresh")
 def run_threshold(inputs: dict, params: ThresholdParams) -> dict:
+    from stages.model import FREE, OCCUPIED, UNKNOWN, ProbabilityGrid, TernaryGrid
     from stages.post.probability import ternary_from_p_free
 
     prob: ProbabilityGrid = inputs["probability"]
@@ -75,6 +78,7 @@ class SmoothParams(StageParams):
 @stage("post.smooth", version=1, params=SmoothParams, inputs=("counters",), outputs=("counters",),
        description="True 2D Gaussian on the (local) visit and occupied counters")
 def run_smooth(inputs: dict, params: SmoothParams) -> dict:
+    from stages.model import CounterGrid
     from stages.post.smooth import smooth_counters
 
     counters: CounterGrid = inputs["counters"]
@@ -98,6 +102,9 @@ class BoundaryParams(StageParams):
        outputs=("ternary",),
        description="Recover obstacles at map borders: Canny edges (source) or evidence-backed borders")
 def run_boundary(inputs: dict, params: BoundaryParams) -> dict:
+    import numpy as np
+
+    from stages.model import OCCUPIED, TernaryGrid
     from stages.post.boundary import canny_boundary, evidence_boundary
 
     ternary: TernaryGrid = inputs["ternary"]

@@ -3,15 +3,18 @@ frames into laser scans. The algorithms are in :mod:`stages.transform`."""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-import numpy as np
 from pydantic import model_validator
 
 from pipeline.params import HeightBandParams, InputPath, StageParams, UpAxis, Vector3, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.model import DepthFrames, PointMap
+
+if TYPE_CHECKING:
+    from stages.model import DepthFrames, PointMap
+
+# NumPy and the library functions are imported inside the run wrappers: validating loads neither
 
 # the library functions are imported inside the run wrappers: listing or validating stages loads none of them
 
@@ -27,6 +30,8 @@ class GroundFrameParams(StageParams):
 @stage("transform.ground_frame", version=1, params=GroundFrameParams, inputs=("cloud",), outputs=("cloud",),
        description="Rotate a fixed up axis to +z (map x = world x) and scale; the ground is then x-y")
 def run_ground_frame(inputs: dict, params: GroundFrameParams) -> dict:
+    import numpy as np
+
     from stages.transform.frames import to_ground_frame
 
     cloud: PointMap = inputs["cloud"]
@@ -66,7 +71,7 @@ class AlignFloorParams(StageParams):
             raise ValueError("method 'gravity' needs exactly one of 'gravity' or 'gravity_file'")
         if self.method != "gravity" and (self.gravity is not None or self.gravity_file is not None):
             raise ValueError(f"'gravity'/'gravity_file' given but method is {self.method!r} (use method: gravity)")
-        if self.gravity is not None and not np.linalg.norm(self.gravity) > 0:
+        if self.gravity is not None and not sum(c * c for c in self.gravity) > 0:  # |gravity| > 0, NaN refused
             raise ValueError("'gravity' must be a non-zero vector")
         return self
 
@@ -74,6 +79,8 @@ class AlignFloorParams(StageParams):
 @stage("transform.align_floor", version=1, params=AlignFloorParams, inputs=("cloud",), outputs=("cloud",),
        description="Level the map on its floor (Open3D RANSAC plane, or a gravity vector): up = +z, floor z = 0")
 def run_align_floor(inputs: dict, params: AlignFloorParams) -> dict:
+    import numpy as np
+
     from stages.io.trajectory import read_gravity_down
     from stages.transform.floor import align_floor
 
@@ -114,6 +121,8 @@ class AlignTrajectoryParams(StageParams):
        description="Similarity (Umeyama: scale, rotation, translation) from the frames to ground-truth poses "
                    "matched by timestamp; maps the whole cloud into the ground-truth frame")
 def run_align_trajectory(inputs: dict, params: AlignTrajectoryParams) -> dict:
+    import numpy as np
+
     from stages.transform.similarity import align_to_trajectory, read_ground_truth
 
     cloud: PointMap = inputs["cloud"]

@@ -8,12 +8,14 @@ NPZ) so that the cache follows them.
 from __future__ import annotations
 
 import os
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pipeline.params import InputPath, StageParams, param
 from pipeline.registry import stage
 from stages.errors import InputFileError
-from stages.model import OCCUPIED, UNKNOWN, TernaryGrid
+
+if TYPE_CHECKING:
+    from stages.model import TernaryGrid
 
 
 class LoadMapParams(StageParams):
@@ -41,6 +43,7 @@ def map_reads(params: LoadMapParams) -> list[str]:
 
 def _load_map(params: LoadMapParams) -> tuple[TernaryGrid, dict]:
     from stages.io.map_reader import read_map_server, read_map_trajectory
+    from stages.model import OCCUPIED, UNKNOWN
 
     xy = read_map_trajectory(params.trajectory or params.path)
     grid = read_map_server(params.path, frame_xy=xy, nav2=params.nav2)

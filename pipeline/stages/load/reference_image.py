@@ -11,8 +11,10 @@ from pydantic import model_validator
 
 from pipeline.params import InputPath, StageParams, param
 from pipeline.registry import stage
-from stages.io.map_image import FREE_MIN, OCCUPIED_MAX, read_map_image
-from stages.model import FREE, OCCUPIED, UNKNOWN
+
+#: the defaults of :mod:`stages.io.map_image` (``OCCUPIED_MAX``, ``FREE_MIN``), written here because that
+#: module imports NumPy and validating loads none (tests/test_startup_imports.py checks that they agree)
+OCCUPIED_MAX, FREE_MIN = 191, 235
 
 
 class ReferenceImageParams(StageParams):
@@ -38,6 +40,9 @@ class ReferenceImageParams(StageParams):
        description="Read a published map picture without a YAML (grey levels → free / occupied / unknown, "
                    "scale unknown) as the reference eval.compare scores against")
 def run_reference_image(inputs: dict, params: ReferenceImageParams) -> dict:
+    from stages.io.map_image import read_map_image
+    from stages.model import FREE, OCCUPIED, UNKNOWN
+
     grid = read_map_image(params.path, occupied_max=params.occupied_max, free_min=params.free_min,
                           resolution=params.resolution, origin=(params.origin_x, params.origin_y))
     cells = grid.cells

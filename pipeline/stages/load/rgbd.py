@@ -9,28 +9,30 @@ cache follows the frames even though ``path`` names a folder, or only one file o
 
 from __future__ import annotations
 
-from typing import ClassVar, Literal
+from typing import TYPE_CHECKING, ClassVar, Literal
 
-import numpy as np
 from pydantic import model_validator
 
 from pipeline.params import RgbdSourceParams, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.io.images import read_intrinsics
-from stages.io.rgbd import COLOR_DEFAULTS, LAYOUT_DEFAULTS, RgbdSequence, list_sequence
-from stages.io.rgbd_color import list_color_frames
-from stages.io.trajectory import read_gravity_down
-from stages.transform.depth import load_rgbd
-from stages.transform.frames import map_basis
-from stages.transform.keypoint_map import keypoint_map
-from stages.transform.keypoints import Intrinsics
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from stages.io.rgbd import RgbdSequence
+    from stages.transform.keypoints import Intrinsics
+
+# the readers (and NumPy) are imported by the functions that use them: listing or validating stages loads none
 
 # -- shared by both stages ---------------------------------------------------------------------------
 
 
 def depth_intrinsics(params: RgbdSourceParams) -> tuple[float, float, float, float]:
     """``(fx, fy, cx, cy)`` of the depth camera: the params, the intrinsics file, or the layout's default."""
+    from stages.io.images import read_intrinsics
+    from stages.io.rgbd import LAYOUT_DEFAULTS
+
     if params.fx is not None:
         return params.fx, params.fy, params.cx, params.cy
     if params.intrinsics_file is not None:
@@ -40,6 +42,12 @@ def depth_intrinsics(params: RgbdSourceParams) -> tuple[float, float, float, flo
 
 def source_basis(params: RgbdSourceParams) -> np.ndarray:
     """``map = basis @ world``: up is -gravity (``gravity_file`` or ``gravity``), else the ``up`` axis."""
+    import numpy as np
+
+    from stages.io.rgbd import LAYOUT_DEFAULTS
+    from stages.io.trajectory import read_gravity_down
+    from stages.transform.frames import map_basis
+
     gravity = None
     if params.gravity_file is not None:
         gravity = read_gravity_down(params.gravity_file)
@@ -71,6 +79,8 @@ class RgbdParams(RgbdSourceParams):
 
 def rgbd_sequence(params: RgbdParams) -> RgbdSequence:
     """The frames ``load.rgbd`` reads."""
+    from stages.io.rgbd import list_sequence
+
     return list_sequence(params.layout, params.path, depth_dir=params.depth_dir, association=params.association,
                          tolerance=params.timestamp_tolerance, stride=params.stride)
 
@@ -88,6 +98,9 @@ def rgbd_reads(params: RgbdParams) -> list[str]:
 @stage("load.rgbd", version=1, params=RgbdParams, outputs=("cloud", "depth"), reads=rgbd_reads,
        description="Depth image sequence + poses (7-Scenes, TUM RGB-D, generic) → 3D points (Open3D) / depth frames")
 def run_rgbd(inputs: dict, params: RgbdParams) -> dict:
+    from stages.io.rgbd import LAYOUT_DEFAULTS
+    from stages.transform.depth import load_rgbd
+
     sequence = rgbd_sequence(params)
     fx, fy, cx, cy = depth_intrinsics(params)
     basis = source_basis(params)
@@ -142,6 +155,9 @@ class RgbdKeypointsParams(RgbdSourceParams):
 
 def keypoints_frames(params: RgbdKeypointsParams) -> tuple[RgbdSequence, tuple[str, ...]]:
     """The frames ``load.rgbd_keypoints`` reads: the depth frames and poses, and their colour images."""
+    from stages.io.rgbd import list_sequence
+    from stages.io.rgbd_color import list_color_frames
+
     sequence = list_sequence(params.layout, params.path, depth_dir=params.depth_dir,
                              tolerance=params.timestamp_tolerance, stride=params.stride)
     colors = list_color_frames(params.layout, sequence, params.path, color_dir=params.color_dir,
@@ -161,6 +177,9 @@ def keypoints_reads(params: RgbdKeypointsParams) -> list[str]:
 
 def _color_intrinsics(params: RgbdKeypointsParams, depth: Intrinsics) -> Intrinsics:
     """The colour camera: the params, the layout's default, or the depth camera's (registered)."""
+    from stages.io.rgbd import COLOR_DEFAULTS
+    from stages.transform.keypoints import Intrinsics
+
     if params.color_fx is not None:
         return Intrinsics(params.color_fx, params.color_fy, params.color_cx, params.color_cy)
     default = COLOR_DEFAULTS[params.layout]
@@ -171,6 +190,10 @@ def _color_intrinsics(params: RgbdKeypointsParams, depth: Intrinsics) -> Intrins
        description="RGB-D sequence → OpenCV ORB keypoints lifted with depth and poses, merged into tracks: "
                    "a sparse visual-SLAM-like map")
 def run_rgbd_keypoints(inputs: dict, params: RgbdKeypointsParams) -> dict:
+    from stages.io.rgbd import LAYOUT_DEFAULTS
+    from stages.transform.keypoint_map import keypoint_map
+    from stages.transform.keypoints import Intrinsics
+
     sequence, colors = keypoints_frames(params)
     depth = Intrinsics(*depth_intrinsics(params))
     color = _color_intrinsics(params, depth)

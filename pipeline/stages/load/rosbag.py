@@ -11,13 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from pydantic import BeforeValidator, model_validator
 
 from pipeline.params import InputLocation, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
-from stages.model import DepthFrames, LaserScans, PointMap
 
 from .scans import LidarFilterParams, RigidTransform, _as_tuple
 
@@ -121,6 +119,10 @@ def rosbag_reads(params: RosbagParams) -> list[str]:
 
 def _placeholders(n_beams: int = 1) -> dict[str, Any]:
     """Empty artifacts of the kinds the topic does not make."""
+    import numpy as np
+
+    from stages.model import DepthFrames, LaserScans, PointMap
+
     empty = np.zeros(0)
     return {"scans": LaserScans(empty, np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, n_beams), np.float32),
                                 0.0, 1.0, 0.0, 1.0),

@@ -8,14 +8,16 @@ files it reads (``reads``), so the cache follows them even though ``path`` names
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 
-import numpy as np
 from pydantic import BeforeValidator, model_validator
 
 from pipeline.params import HeightBandParams, InputLocation, InputPath, StageParams, Vector3, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
+
+if TYPE_CHECKING:
+    import numpy as np  # (validating loads no NumPy)
 
 # the readers are imported where they are used: listing or validating stages loads none of them
 

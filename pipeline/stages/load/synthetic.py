@@ -10,12 +10,10 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Literal
 
-import numpy as np
 from pydantic import model_validator
 
 from pipeline.params import StageParams, param
 from pipeline.registry import stage
-from stages.model import OBSTACLE, UNKNOWN, DepthFrames, LaserScans, PointMap
 
 if TYPE_CHECKING:
     from stages.synthetic import DepthCamera, Generated
@@ -101,6 +99,10 @@ class SyntheticParams(StageParams):
 def _empty_outputs(out: Generated, camera: DepthCamera, params: SyntheticParams) -> dict:
     """The artifacts not asked for, as empty ones on the scene's frames (a cloud without points, depth
     frames without images, no scans)."""
+    import numpy as np
+
+    from stages.model import DepthFrames, LaserScans, PointMap
+
     scene = out.scene
     n = len(scene.times)
     cloud = out.cloud
@@ -123,6 +125,9 @@ def _empty_outputs(out: Generated, camera: DepthCamera, params: SyntheticParams)
        description="Procedural building (Open3D mesh): Kinect-like depth, laser scans, sparse edge features "
                    "and the exact ground-truth grid")
 def run_synthetic(inputs: dict, params: SyntheticParams) -> dict:
+    import numpy as np
+
+    from stages.model import UNKNOWN
     from stages.synthetic import DepthCamera, generate, ternary_of
 
     camera = DepthCamera(params.width, params.height, params.fx, params.fy, params.cx, params.cy,
@@ -151,6 +156,9 @@ class SyntheticRoomParams(StageParams):
 @stage("load.synthetic_room", version=1, params=SyntheticRoomParams, outputs=("cloud",),
        description="A generated ORB-style dump: a room with boxes and a keyframe loop (no data needed)")
 def run_synthetic_room(inputs: dict, params: SyntheticRoomParams) -> dict:
+    import numpy as np
+
+    from stages.model import OBSTACLE, PointMap
     from stages.synthetic import make_room_dump
 
     dump = make_room_dump(seed=params.seed, room_x=params.room_x, room_y=params.room_y,
