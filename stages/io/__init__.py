@@ -36,13 +36,14 @@ _MODULES = {
               "scan_file_times"),
     "scan_poses": ("POSE_FORMATS", "POSE_ROLES", "read_column_poses", "read_matrix_poses", "read_poses",
                    "sniff_pose_format"),
-    "rosbag": ("CAMERA_INFO_TYPE", "ODOMETRY_TYPE", "SENSOR_TYPES", "TF_TYPES", "Bag", "BagData", "Topic",
-               "bag_paths", "choose_camera_info", "choose_topic", "read_bag", "read_tf", "sensor_topic"),
+    "rosbag": ("CAMERA_INFO_TYPE", "SENSOR_TYPES", "Bag", "BagData", "Topic", "bag_paths", "choose_camera_info",
+               "choose_topic", "read_bag", "sensor_topic"),
+    "ros_poses": ("ODOMETRY_TYPE", "TF_TYPES", "Poser", "default_fixed_frame", "read_tf"),
     "ros_messages": ("DEPTH_ENCODINGS", "POINTFIELD_TYPES", "camera_intrinsics", "depth_image", "header_stamp",
                      "laserscan_geometry", "laserscan_ranges", "odometry_transform", "pointcloud2_xyz",
-                     "read_depth_frames", "read_laser_scans", "read_point_clouds", "stamp_seconds", "tf_transforms"),
-    "ros_tf": ("JUMP_WINDOW", "MAX_COORDINATE", "Poser", "TfBuffer", "default_fixed_frame", "jump_outliers",
-               "rigid_matrix"),
+                     "stamp_seconds", "tf_transforms"),
+    "ros_topics": ("read_depth_frames", "read_laser_scans", "read_point_clouds"),
+    "ros_tf": ("JUMP_WINDOW", "MAX_COORDINATE", "TfBuffer", "jump_outliers", "rigid_matrix"),
 }
 
 __all__, __getattr__, __dir__ = lazy_names(__name__, _MODULES, globals())

@@ -5,22 +5,15 @@ field names works: ROS 1's ``K`` and ROS 2's ``k`` are both read), so they need 
 seconds (``header.stamp.sec + nanosec / 1e9``); a malformed message raises ``ValueError`` saying what is
 wrong with it.
 
-The topic readers (:func:`read_laser_scans`, :func:`read_point_clouds`, :func:`read_depth_frames`) read
-one sensor topic of a :class:`~stages.io.rosbag.Bag` message by message, posing each one with a
-:class:`~stages.io.ros_tf.Poser`.
+The topic readers of :mod:`stages.io.ros_topics` decode with these one sensor topic of a bag, message by
+message.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-
-from ..model import DepthFrames, LaserScans, PointMap
-from ..progress import ProgressCallback
-from ..transform.depth import depth_to_points
-from ..transform.lidar import ScanMapBuilder, needs_floor_sample, sample_floor_height, sample_indices
 
 #: sensor_msgs/PointField datatypes → NumPy type codes
 POINTFIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -42,7 +35,14 @@ def stamp_seconds(stamp: Any) -> float:
 
 
 def header_stamp(msg: Any, bag_time: float) -> float:
-    """The message's ``header.stamp`` in seconds, or its bag time when the stamp is zero (unset)."""
+    """The message's ``header.stamp`` in seconds, or its bag time when the stamp is zero (unset).
+
+    >>> from types import SimpleNamespace as NS
+    >>> header_stamp(NS(header=NS(stamp=NS(sec=3, nanosec=250_000_000))), 9.0)
+    3.25
+    >>> header_stamp(NS(header=NS(stamp=NS(sec=0, nanosec=0))), 9.0)
+    9.0
+    """
     stamp = stamp_seconds(msg.header.stamp)
     return stamp if stamp > 0 else bag_time
 
@@ -82,7 +82,12 @@ def laserscan_ranges(msg: Any, *, far_as_no_return: bool = True) -> np.ndarray:
 
 
 def laserscan_geometry(msg: Any) -> tuple[int, float, float, float, float]:
-    """``(beams, angle_min, angle_increment, range_min, range_max)`` of a LaserScan (radians, metres)."""
+    """``(beams, angle_min, angle_increment, range_min, range_max)`` of a LaserScan (radians, metres).
+
+    >>> from types import SimpleNamespace as NS
+    >>> laserscan_geometry(NS(ranges=[1.0, 2.0, 3.0], angle_min=-0.5, angle_increment=0.5, range_min=0.1, range_max=8))
+    (3, -0.5, 0.5, 0.1, 8.0)
+    """
     return (len(msg.ranges), float(msg.angle_min), float(msg.angle_increment), float(msg.range_min),
             float(msg.range_max))
 
@@ -223,7 +228,14 @@ def camera_intrinsics(msg: Any) -> tuple[float, float, float, float, int, int]:
 
 
 def tf_transforms(msg: Any) -> list[tuple[str, str, float, np.ndarray, np.ndarray]]:
-    """The links of a ``tf2_msgs/TFMessage``: ``(parent, child, stamp s, translation (3,), quaternion xyzw (4,))``."""
+    """The links of a ``tf2_msgs/TFMessage``: ``(parent, child, stamp s, translation (3,), quaternion xyzw (4,))``.
+
+    >>> from types import SimpleNamespace as NS
+    >>> link = NS(header=NS(frame_id="odom", stamp=NS(sec=2, nanosec=500_000_000)), child_frame_id="base",
+    ...           transform=NS(translation=NS(x=1.0, y=2.0, z=0.0), rotation=NS(x=0.0, y=0.0, z=1.0, w=0.0)))
+    >>> [(p, c, t, xyz.tolist(), q.tolist()) for p, c, t, xyz, q in tf_transforms(NS(transforms=[link]))]
+    [('odom', 'base', 2.5, [1.0, 2.0, 0.0], [0.0, 0.0, 1.0, 0.0])]
+    """
     out = []
     for t in msg.transforms:
         tr, q = t.transform.translation, t.transform.rotation
@@ -235,165 +247,14 @@ def tf_transforms(msg: Any) -> list[tuple[str, str, float, np.ndarray, np.ndarra
 def odometry_transform(msg: Any) -> tuple[str, str, float, np.ndarray, np.ndarray]:
     """The pose of a ``nav_msgs/Odometry`` as a link ``header.frame_id → child_frame_id``
     (``(parent, child, stamp s, translation (3,), quaternion xyzw (4,))``).
+
+    >>> from types import SimpleNamespace as NS
+    >>> pose = NS(position=NS(x=3.0, y=-1.0, z=0.0), orientation=NS(x=0.0, y=0.0, z=0.0, w=1.0))
+    >>> msg = NS(header=NS(frame_id="odom", stamp=NS(sec=7, nanosec=0)), child_frame_id="base", pose=NS(pose=pose))
+    >>> parent, child, stamp, xyz, q = odometry_transform(msg)
+    >>> parent, child, stamp, xyz.tolist(), q.tolist()
+    ('odom', 'base', 7.0, [3.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0])
     """
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     return (msg.header.frame_id, msg.child_frame_id, stamp_seconds(msg.header.stamp),
             np.array([p.x, p.y, p.z], np.float64), np.array([q.x, q.y, q.z, q.w], np.float64))
-
-
-# -- one topic at a time ---------------------------------------------------------------------------
-
-
-def _stamped(msg: Any, bag_time: float) -> tuple[float, str]:
-    return header_stamp(msg, bag_time), str(msg.header.frame_id)
-
-
-def read_laser_scans(bag: Any, topic: str, poser: Any, *, stride: int = 1, far_as_no_return: bool = True,
-                     progress: ProgressCallback | None = None) -> tuple[LaserScans, dict]:
-    """The ``sensor_msgs/LaserScan`` messages of ``topic`` as :class:`~stages.model.LaserScans`, posed.
-
-    Every message must have the first one's beam count, ``angle_min`` and ``angle_increment``; messages
-    without a pose within the tolerance are dropped and counted (``no_pose``).
-    """
-    rows, stamps, frames, geometry = [], [], [], None
-    for k, _, bag_time, msg in bag.messages([topic], select=lambda i: i % stride == 0, progress=progress,
-                                            description=f"{topic} scans"):
-        geom = laserscan_geometry(msg)
-        if geometry is None:
-            geometry = geom
-        elif geom[0] != geometry[0] or abs(geom[1] - geometry[1]) > 1e-6 or abs(geom[2] - geometry[2]) > 1e-9:
-            raise ValueError(f"{topic}: message {k} has {geom[0]} beams from {geom[1]:.6f} rad by {geom[2]:.6g} rad, "
-                             f"the first one {geometry[0]} from {geometry[1]:.6f} by {geometry[2]:.6g}; scans of "
-                             "one topic must share their beam geometry")
-        rows.append(laserscan_ranges(msg, far_as_no_return=far_as_no_return))
-        stamp, frame = _stamped(msg, bag_time)
-        stamps.append(stamp)
-        frames.append(frame)
-    if not rows:
-        raise ValueError(f"topic {topic} has no messages")
-    poses, ok = poser.poses(frames, np.asarray(stamps))
-    if not ok.any():
-        raise ValueError(poser.no_pose_message(topic, stamps))
-    scans = LaserScans(np.asarray(stamps)[ok], poses[ok, :3, 3].copy(), poses[ok, :3, :3].copy(),
-                       np.stack(rows)[ok], geometry[1], geometry[2], geometry[3], geometry[4])
-    r = scans.ranges
-    return scans, {"scans": scans.n_scans, "beams": scans.n_beams, "no_pose": int((~ok).sum()),
-                   "returns": int(np.isfinite(r).sum()), "no_return": int(np.isposinf(r).sum()),
-                   "invalid": int(np.isnan(r).sum()), "frame": frames[0]}
-
-
-def _floor_sample(bag: Any, topic: str, poser: Any, decode: Callable, stride: int, options: dict) -> float:
-    """The floor height (map z) from up to 8 messages spread over ``topic`` (see ``sample_floor_height``)."""
-    n = -(-bag.count(topic) // stride)
-    chosen = set((sample_indices(n) * stride).tolist())
-    sample = []
-    for _, _, bag_time, msg in bag.messages([topic], select=chosen.__contains__):
-        stamp, frame = _stamped(msg, bag_time)
-        pose, ok = poser.poses([frame], np.array([stamp]))
-        if ok[0]:
-            sample.append((decode(msg), pose[0]))
-    return sample_floor_height(sample, min_range=options.get("min_range", 0.0), max_range=options.get("max_range"),
-                               voxel_size=options.get("voxel_size", 0.0))
-
-
-def read_point_clouds(bag: Any, topic: str, poser: Any, *, stride: int = 1,
-                      progress: ProgressCallback | None = None, decode: Callable | None = None,
-                      description: str = "", **options) -> tuple[PointMap, dict]:
-    """The ``sensor_msgs/PointCloud2`` messages of ``topic`` as one cloud, message by message
-    (:class:`~stages.transform.lidar.ScanMapBuilder` ``options``); ``decode(msg) -> (N, 3)`` replaces the
-    PointCloud2 decoding (depth images use it).
-    """
-    dropped_nan = 0
-
-    def xyz(msg: Any) -> np.ndarray:
-        nonlocal dropped_nan
-        points, nan = pointcloud2_xyz(msg)
-        dropped_nan += nan
-        return points
-
-    decode = decode or xyz
-    if needs_floor_sample(options):
-        options["floor_height"] = _floor_sample(bag, topic, poser, decode, stride, options)
-        dropped_nan = 0
-    builder = ScanMapBuilder(**options)
-    stamps, no_pose = [], 0
-    for _, _, bag_time, msg in bag.messages([topic], select=lambda i: i % stride == 0, progress=progress,
-                                            description=description or f"{topic} clouds"):
-        stamp, frame = _stamped(msg, bag_time)
-        stamps.append(stamp)
-        pose, ok = poser.poses([frame], np.array([stamp]))
-        if ok[0]:
-            builder.add(stamp, decode(msg), pose[0])
-        else:
-            no_pose += 1
-    if not stamps:
-        raise ValueError(f"topic {topic} has no messages")
-    if no_pose == len(stamps):
-        raise ValueError(poser.no_pose_message(topic, stamps))
-    cloud, report = builder.result()
-    report["no_pose"] = no_pose
-    if decode is xyz:
-        report["non_finite"] += dropped_nan
-    return cloud, report
-
-
-def read_depth_frames(bag: Any, topic: str, info_topic: str, poser: Any, *, stride: int = 1,
-                      depth_trunc: float = 10.0, pixel_stride: int = 1, output: str = "points",
-                      progress: ProgressCallback | None = None, **options
-                      ) -> tuple[DepthFrames, PointMap | None, dict]:
-    """The depth ``sensor_msgs/Image`` messages of ``topic``, posed, with the intrinsics of ``info_topic``.
-
-    Parameters
-    ----------
-    output : {"points", "depth", "both"}
-        Back-project each frame into the cloud (:func:`stages.transform.depth.depth_to_points` with
-        ``depth_trunc`` metres and ``pixel_stride``, then the ``options`` of
-        :class:`~stages.transform.lidar.ScanMapBuilder`), keep the images, or both.
-
-    Returns
-    -------
-    depth : DepthFrames
-        ``(F, 0, 0)`` images unless ``output`` keeps them.
-    cloud : PointMap or None
-    report : dict
-    """
-    info = next(bag.messages([info_topic]), None)
-    if info is None:
-        raise ValueError(f"{info_topic} has no messages")
-    fx, fy, cx, cy, width, height = camera_intrinsics(info[3])
-    first: dict = {}
-
-    def decode(msg: Any) -> np.ndarray:
-        image, scale = depth_image(msg)
-        if width and height and image.shape != (height, width):
-            raise ValueError(f"{topic}: a {image.shape[1]} x {image.shape[0]} image, but {info_topic} says "
-                             f"{width} x {height}")
-        if first.setdefault("scale", scale) != scale or first.setdefault("dtype", image.dtype) != image.dtype:
-            raise ValueError(f"{topic}: images of one topic must share their encoding (found {msg.encoding} "
-                             "after another)")
-        if output != "points":
-            first.setdefault("images", []).append(image)
-        return image
-
-    def points(msg: Any) -> np.ndarray:
-        image = decode(msg)
-        return depth_to_points(image, fx=fx, fy=fy, cx=cx, cy=cy, depth_scale=first["scale"],
-                               depth_trunc=depth_trunc, pixel_stride=pixel_stride)[0]
-
-    def image_only(msg: Any) -> np.ndarray:
-        decode(msg)
-        return np.zeros((0, 3))
-
-    keep = output != "points"
-    if output == "depth":
-        options = {}  # the images only: no cloud options apply
-    cloud, report = read_point_clouds(bag, topic, poser, stride=stride, progress=progress,
-                                      decode=image_only if output == "depth" else points,
-                                      description=f"{topic} depth", **options)
-    if keep and len(first.get("images", [])) != cloud.n_frames:  # the floor sample decoded some twice
-        first["images"] = first["images"][-cloud.n_frames:]
-    images = np.stack(first["images"]) if keep else np.zeros((cloud.n_frames, 0, 0), np.uint16)
-    frames = DepthFrames(cloud.frame_time, cloud.frame_position, cloud.frame_rotation, images,
-                         float(first.get("scale", 1000.0)), fx, fy, cx, cy)
-    report.update(frames=cloud.n_frames, fx=fx, fy=fy, cx=cx, cy=cy)
-    return frames, (None if output == "depth" else cloud), report

@@ -1,11 +1,11 @@
 """ROS 1 (``.bag``) and ROS 2 (``.db3``, ``.mcap``) bags, read with the pure-Python ``rosbags`` library.
 
 :class:`Bag` opens a recording and lists its topics; :func:`choose_topic` finds the sensor topic by
-type when none is named; :func:`read_tf` fills a :class:`~stages.io.ros_tf.TfBuffer` from ``/tf`` and
-``/tf_static`` (or a ``nav_msgs/Odometry`` topic) and the mounts given by hand; :func:`read_bag` reads
-one sensor topic with the poses of its messages: LaserScan → :class:`~stages.model.LaserScans`,
-PointCloud2 → a cloud (:mod:`stages.transform.lidar`), depth Image + CameraInfo →
-:class:`~stages.model.DepthFrames` (and their points as a cloud).
+type when none is named; :func:`~stages.io.ros_poses.read_tf` fills a :class:`~stages.io.ros_tf.TfBuffer`
+from ``/tf`` and ``/tf_static`` (or a ``nav_msgs/Odometry`` topic) and the mounts given by hand;
+:func:`read_bag` reads one sensor topic (:mod:`stages.io.ros_topics`) with the poses of its messages:
+LaserScan → :class:`~stages.model.LaserScans`, PointCloud2 → a cloud (:mod:`stages.transform.lidar`),
+depth Image + CameraInfo → :class:`~stages.model.DepthFrames` (and their points as a cloud).
 
 The bag is read twice: the tf (or odometry) messages first, then the sensor's, so that every sensor
 message is posed, and dropped, as soon as it is read: memory stays bounded for long point-cloud bags.
@@ -19,19 +19,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import InputFileError
 from ..model import DepthFrames, LaserScans, PointMap
 from ..progress import ProgressCallback, tracked
-from .ros_messages import odometry_transform, read_depth_frames, read_laser_scans, read_point_clouds, tf_transforms
-from .ros_tf import TfBuffer
+from .ros_poses import Poser, default_fixed_frame, read_tf
+from .ros_topics import read_depth_frames, read_laser_scans, read_point_clouds
 
 #: the sensor kinds and their message types
 SENSOR_TYPES = {"scan": "sensor_msgs/msg/LaserScan", "points": "sensor_msgs/msg/PointCloud2",
                 "depth": "sensor_msgs/msg/Image"}
-TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
-ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 
 
@@ -47,6 +43,17 @@ class Topic:
 def bag_paths(path: str | Path) -> list[Path]:
     """What ``rosbags`` opens for ``path``: a ``.bag`` file, a folder of them, or a ROS 2 bag folder
     (a ``.db3`` / ``.mcap`` file or the ``metadata.yaml`` inside it names its folder); InputFileError else.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     ros2 = Path(folder, "ros2")
+    ...     ros2.mkdir()
+    ...     for name in ("b.bag", "a.bag", "ros2/metadata.yaml", "ros2/run_0.db3"):
+    ...         _ = Path(folder, name).write_bytes(b"")
+    ...     [p.name for p in bag_paths(folder)], bag_paths(ros2 / "run_0.db3") == [ros2]
+    (['a.bag', 'b.bag'], True)
     """
     path = Path(path)
     if path.is_file() and path.suffix == ".bag":
@@ -146,6 +153,25 @@ def choose_topic(bag: Bag, kind: str = "auto", topic: str | None = None) -> tupl
     ValueError
         A missing topic, a topic of another type, or no or several candidates; the message lists what
         the bag holds (topic, type, count).
+
+    Examples
+    --------
+    A bag with one LaserScan topic (and its tf) has one sensor topic:
+
+    >>> import tempfile
+    >>> import numpy as np
+    >>> from ._example_bags import write_bag
+    >>> folder = tempfile.TemporaryDirectory()
+    >>> path = write_bag(Path(folder.name, "a.bag"), tf=[(1.0, "odom", "laser", (0, 0, 0), 0.0)],
+    ...                  scans=[(1.0, "laser", [1.0, 2.0])])
+    >>> with Bag(path) as bag:
+    ...     choose_topic(bag), choose_topic(bag, "scan", "/scan")
+    (('/scan', 'scan'), ('/scan', 'scan'))
+    >>> with Bag(path) as bag:
+    ...     choose_topic(bag, "points")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ValueError: the bag has no PointCloud2 topic; it holds: /scan sensor_msgs/msg/LaserScan (1), /tf ...
+    >>> folder.cleanup()
     """
     kinds = list(SENSOR_TYPES) if kind == "auto" else [kind]
     if kind not in ("auto", *SENSOR_TYPES):
@@ -170,7 +196,19 @@ def choose_topic(bag: Bag, kind: str = "auto", topic: str | None = None) -> tupl
 
 
 def sensor_topic(path: str | Path, source: str = "auto", topic: str | None = None) -> tuple[str, str]:
-    """:func:`choose_topic` on the bag at ``path``: ``(topic, kind)``."""
+    """:func:`choose_topic` on the bag at ``path``: ``(topic, kind)``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import numpy as np
+    >>> from ._example_bags import write_bag
+    >>> folder = tempfile.TemporaryDirectory()
+    >>> path = write_bag(Path(folder.name, "a.bag"), clouds=[(1.0, "lidar", np.zeros((1, 3)))])
+    >>> sensor_topic(path), sensor_topic(path, topic="/points")
+    (('/points', 'points'), ('/points', 'points'))
+    >>> folder.cleanup()
+    """
     with Bag(path) as bag:
         return choose_topic(bag, source, topic)
 
@@ -178,6 +216,19 @@ def sensor_topic(path: str | Path, source: str = "auto", topic: str | None = Non
 def choose_camera_info(bag: Bag, image_topic: str, topic: str | None = None) -> str:
     """The ``sensor_msgs/CameraInfo`` topic of ``image_topic``: the one given, the bag's only one, or the
     sibling ``…/camera_info`` of the image topic.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import numpy as np
+    >>> from ._example_bags import write_bag
+    >>> folder = tempfile.TemporaryDirectory()
+    >>> path = write_bag(Path(folder.name, "a.bag"), depth=[(1.0, "camera", np.ones((2, 2), np.uint16))],
+    ...                  camera=(2.0, 2.0, 0.5, 0.5))
+    >>> with Bag(path) as bag:
+    ...     choose_camera_info(bag, "/camera/depth/image_raw")
+    '/camera/depth/camera_info'
+    >>> folder.cleanup()
     """
     infos = [t.name for t in bag.of_type(CAMERA_INFO_TYPE)]
     if topic is not None:
@@ -194,121 +245,6 @@ def choose_camera_info(bag: Bag, image_topic: str, topic: str | None = None) -> 
     raise ValueError(f"several CameraInfo topics ({', '.join(infos)}): choose one with 'camera_info_topic'")
 
 
-def read_tf(bag: Bag, *, pose_source: str = "tf", odometry_topic: str | None = None,
-            static_transforms: Sequence[tuple[str, str, Any]] = (), max_speed: float | None = None,
-            max_turn_rate: float | None = None, progress: ProgressCallback | None = None) -> tuple[TfBuffer, dict]:
-    """The bag's frames: ``/tf`` (or an odometry topic), ``/tf_static``, then the mounts given by hand.
-
-    Parameters
-    ----------
-    bag : Bag
-    pose_source : {"tf", "odometry"}
-        Time-stamped links from the tf topics, or from a ``nav_msgs/Odometry`` topic
-        (``header.frame_id → child_frame_id``; ``/tf`` is then not read, ``/tf_static`` still is).
-    odometry_topic : str, optional
-        The odometry topic; detected by type when None.
-    static_transforms : sequence of (parent, child, (4, 4) matrix)
-        Mounts the bag lacks (or overrides of its static ones).
-    max_speed, max_turn_rate : float, optional
-        Time-stamped samples moving faster (m/s, rad/s) against their neighbours are corrupt and left out
-        (:class:`~stages.io.ros_tf.TfBuffer`).
-    progress : ProgressCallback, optional
-
-    Returns
-    -------
-    tf : TfBuffer
-    report : dict
-        ``pose_messages`` (tf and odometry messages read; and ``odometry_topic``).
-    """
-    if pose_source not in ("tf", "odometry"):
-        raise ValueError(f"pose_source must be 'tf' or 'odometry' (got {pose_source!r})")
-    tf_topics = [t.name for t in bag.of_type(*TF_TYPES)]
-    static = [t for t in tf_topics if "tf_static" in t]
-    topics = static if pose_source == "odometry" else tf_topics
-    report: dict = {}
-    if pose_source == "odometry":
-        odometry_topic = _odometry_topic(bag, odometry_topic)
-        topics = [*topics, odometry_topic]
-        report["odometry_topic"] = odometry_topic
-    tf = TfBuffer(max_speed=max_speed, max_turn_rate=max_turn_rate)
-    n = 0
-    for _, topic, _, msg in bag.messages(topics, progress=progress, description="tf and odometry"):
-        n += 1
-        if topic in tf_topics:
-            for parent, child, stamp, xyz, q in tf_transforms(msg):
-                tf.add(parent, child, xyz, q, stamp=None if topic in static else stamp, source=topic)
-        else:
-            parent, child, stamp, xyz, q = odometry_transform(msg)
-            tf.add(parent, child, xyz, q, stamp=stamp, source=topic)
-    for parent, child, matrix in static_transforms:
-        tf.add_matrix(parent, child, matrix)
-    report["pose_messages"] = n
-    return tf, report
-
-
-def _odometry_topic(bag: Bag, topic: str | None) -> str:
-    odometry = [t.name for t in bag.of_type(ODOMETRY_TYPE)]
-    if topic is not None and topic not in odometry:
-        raise ValueError(f"odometry_topic {topic!r} is not a nav_msgs/Odometry topic of the bag; it holds: "
-                         f"{bag.describe()}")
-    if topic is None and len(odometry) != 1:
-        what = "no" if not odometry else f"several ({', '.join(odometry)})"
-        raise ValueError(f"pose_source 'odometry' needs an Odometry topic; the bag has {what}: choose with "
-                         f"'odometry_topic'; it holds: {bag.describe()}")
-    return topic or odometry[0]
-
-
-def default_fixed_frame(tf: TfBuffer, fixed_frame: str | None = None) -> str:
-    """The frame poses are expressed in: ``fixed_frame``, else ``map`` when the tree has it, else ``odom``."""
-    frames = tf.frames
-    if fixed_frame is not None:
-        name = fixed_frame.lstrip("/")
-        if name not in frames:
-            raise ValueError(f"fixed_frame {fixed_frame!r} is in no tf link (the bag has: "
-                             f"{'; '.join(tf.links()) or 'no transforms'})")
-        return name
-    for name in ("map", "odom"):
-        if name in frames:
-            return name
-    raise ValueError(f"the tf tree has neither a 'map' nor an 'odom' frame (roots: {', '.join(tf.roots()) or 'none'}"
-                     "): give 'fixed_frame', or poses with pose_source 'odometry'")
-
-
-class Poser:
-    """Sensor → fixed-frame poses of messages from a tf buffer (see :meth:`TfBuffer.lookup`).
-
-    Parameters
-    ----------
-    tf : TfBuffer
-    fixed_frame : str
-        The frame poses are expressed in.
-    tolerance : float
-        How far outside a time-stamped link's samples a stamp may lie, seconds.
-    """
-
-    def __init__(self, tf: TfBuffer, fixed_frame: str, tolerance: float) -> None:
-        self.tf, self.fixed, self.tolerance = tf, fixed_frame, tolerance
-        self.spans: dict[str, tuple[float, float] | None] = {}
-
-    def poses(self, frames: Sequence[str], stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(T (N, 4, 4), ok (N,))`` for messages of sensor ``frames`` at ``stamps`` (seconds)."""
-        stamps = np.asarray(stamps, np.float64)
-        out, ok = np.tile(np.eye(4), (len(stamps), 1, 1)), np.zeros(len(stamps), bool)
-        names = np.asarray([f.lstrip("/") for f in frames])
-        for frame in np.unique(names):
-            at = np.flatnonzero(names == frame)
-            out[at], ok[at] = self.tf.lookup(self.fixed, frame, stamps[at], tolerance=self.tolerance)
-            self.spans.setdefault(frame, self.tf.span(frame, self.fixed))
-        return out, ok
-
-    def no_pose_message(self, topic: str, stamps: Sequence[float]) -> str:
-        """Why no message of ``topic`` got a pose: the stamps against the tf data's time span."""
-        spans = ", ".join(f"{frame}: {s[0]:.3f} … {s[1]:.3f} s" for frame, s in self.spans.items() if s)
-        return (f"no {topic} message lies within the tf data's time span (messages {min(stamps):.3f} … "
-                f"{max(stamps):.3f} s; transforms to {self.fixed!r}: {spans or 'none'}); raise 'tf_tolerance' "
-                "or check the clocks")
-
-
 @dataclass(frozen=True)
 class BagData:
     """What :func:`read_bag` read: one sensor ``kind`` and its artifacts (None for the others)."""
@@ -317,6 +253,25 @@ class BagData:
     scans: LaserScans | None = None
     cloud: PointMap | None = None
     depth: DepthFrames | None = None
+
+
+def _read_sensor(bag: Bag, kind: str, topic: str, info_topic: str | None, poser: Poser, *, stride: int,
+                 progress: ProgressCallback | None, far_as_no_return: bool, depth_trunc: float, pixel_stride: int,
+                 depth_output: str, options: dict) -> tuple[BagData, dict]:
+    """The sensor topic ``topic`` of ``kind`` read by its reader (:mod:`stages.io.ros_topics`), and its counts."""
+    if kind == "scan":
+        if options:
+            raise ValueError(f"{', '.join(sorted(options))} apply to 3D points, not to the LaserScan topic {topic}")
+        scans, counts = read_laser_scans(bag, topic, poser, stride=stride, far_as_no_return=far_as_no_return,
+                                         progress=progress)
+        return BagData(kind, scans=scans), counts
+    if kind == "points":
+        cloud, counts = read_point_clouds(bag, topic, poser, stride=stride, progress=progress, **options)
+        return BagData(kind, cloud=cloud), counts
+    depth, cloud, counts = read_depth_frames(bag, topic, info_topic, poser, stride=stride, depth_trunc=depth_trunc,
+                                             pixel_stride=pixel_stride, output=depth_output, progress=progress,
+                                             **options)
+    return BagData(kind, cloud=cloud, depth=depth), counts
 
 
 def read_bag(path: str | Path, *, source: str = "auto", topic: str | None = None,
@@ -336,19 +291,20 @@ def read_bag(path: str | Path, *, source: str = "auto", topic: str | None = None
         The sensor (:func:`choose_topic`): ``"scan"`` (LaserScan), ``"points"`` (PointCloud2) or
         ``"depth"`` (Image, with the CameraInfo of ``camera_info_topic``: :func:`choose_camera_info`).
     pose_source, odometry_topic, static_transforms
-        Where the poses come from (:func:`read_tf`).
+        Where the poses come from (:func:`~stages.io.ros_poses.read_tf`).
     fixed_frame : str, optional
-        The map frame (:func:`~stages.io.ros_tf.default_fixed_frame`: ``map``, else ``odom``).
+        The map frame (:func:`~stages.io.ros_poses.default_fixed_frame`: ``map``, else ``odom``).
     tf_tolerance : float
         How far outside the tf data a message stamp may lie, seconds (farther: dropped, counted).
     tf_max_speed, tf_max_turn_rate : float, optional
-        Plausible motion of the time-stamped links, m/s and rad/s: faster samples are corrupt (:func:`read_tf`).
+        Plausible motion of the time-stamped links, m/s and rad/s: faster samples are corrupt
+        (:func:`~stages.io.ros_poses.read_tf`).
     stride : int
         Read every n-th sensor message.
     far_as_no_return : bool
         LaserScan: readings beyond ``range_max`` are no returns (:func:`laserscan_ranges`).
     depth_trunc, pixel_stride, depth_output
-        Depth images: :func:`~stages.io.ros_messages.read_depth_frames`.
+        Depth images: :func:`~stages.io.ros_topics.read_depth_frames`.
     progress : ProgressCallback, optional
     **options
         PointCloud2 and depth points: :class:`~stages.transform.lidar.ScanMapBuilder`'s parameters.
@@ -358,6 +314,22 @@ def read_bag(path: str | Path, *, source: str = "auto", topic: str | None = None
     data : BagData
     report : dict
         ``topic``, ``kind``, ``fixed_frame``, the reader's counts, ``messages`` read and ``msgs_per_s``.
+
+    Examples
+    --------
+    A laser 0.5 m up (``base → laser`` on ``/tf_static``) on a robot moving 1 m along x between its scans:
+
+    >>> import tempfile
+    >>> import numpy as np
+    >>> from ._example_bags import write_bag
+    >>> folder = tempfile.TemporaryDirectory()
+    >>> path = write_bag(Path(folder.name, "a.bag"), static_tf=[("base", "laser", (0, 0, 0.5))],
+    ...                  tf=[(1.0, "odom", "base", (0, 0, 0), 0.0), (2.0, "odom", "base", (1, 0, 0), 0.0)],
+    ...                  scans=[(1.0, "laser", [1.0, np.inf]), (2.0, "laser", [2.0, 3.0])])
+    >>> data, report = read_bag(path)
+    >>> data.kind, data.scans.sensor_position.tolist(), data.scans.ranges.tolist(), report["fixed_frame"]
+    ('scan', [[0.0, 0.0, 0.5], [1.0, 0.0, 0.5]], [[1.0, inf], [2.0, 3.0]], 'odom')
+    >>> folder.cleanup()
     """
     if stride < 1 or tf_tolerance < 0:
         raise ValueError(f"need stride >= 1 and tf_tolerance >= 0 (got {stride}, {tf_tolerance})")
@@ -373,20 +345,9 @@ def read_bag(path: str | Path, *, source: str = "auto", topic: str | None = None
                              "pose_source 'odometry', or static_transforms with a fixed_frame")
         poser = Poser(tf, default_fixed_frame(tf, fixed_frame), tf_tolerance)
         report.update(topic=topic, kind=kind, fixed_frame=poser.fixed)
-        if kind == "scan":
-            if options:
-                raise ValueError(f"{', '.join(sorted(options))} apply to 3D points, not to the LaserScan topic {topic}")
-            scans, counts = read_laser_scans(bag, topic, poser, stride=stride, far_as_no_return=far_as_no_return,
-                                             progress=progress)
-            data = BagData(kind, scans=scans)
-        elif kind == "points":
-            cloud, counts = read_point_clouds(bag, topic, poser, stride=stride, progress=progress, **options)
-            data = BagData(kind, cloud=cloud)
-        else:
-            depth, cloud, counts = read_depth_frames(bag, topic, info_topic, poser, stride=stride,
-                                                     depth_trunc=depth_trunc, pixel_stride=pixel_stride,
-                                                     output=depth_output, progress=progress, **options)
-            data = BagData(kind, cloud=cloud, depth=depth)
+        data, counts = _read_sensor(bag, kind, topic, info_topic, poser, stride=stride, progress=progress,
+                                    far_as_no_return=far_as_no_return, depth_trunc=depth_trunc,
+                                    pixel_stride=pixel_stride, depth_output=depth_output, options=options)
         messages = report["pose_messages"] + bag.count(topic)
         report["tf_rejected"] = tf.rejected()
     seconds = time.perf_counter() - start
