@@ -113,6 +113,15 @@ def write_bag(path: str | Path, *, tf: Sequence[Pose] = (), static_tf: Sequence[
     ``(stamp, frame, ranges)`` on ``/scan``, ``clouds`` ``(stamp, frame, (N, 3) points)`` on ``/points``,
     ``depth`` ``(stamp, frame, (H, W) mm)`` on ``/camera/depth/image_raw`` (with ``camera`` on
     ``/camera/depth/camera_info``); returns ``path``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from .rosbag import Bag
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     with Bag(write_bag(f"{folder}/a.bag", odometry=[(1.0, "odom", "base", (1, 2, 0), 0.0)])) as bag:
+    ...         bag.describe()
+    '/odom nav_msgs/msg/Odometry (1)'
     """
     path = Path(path)
     w = _Writer(path)
