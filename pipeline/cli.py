@@ -114,14 +114,15 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def print_stages(name: str | None = None, *, markdown: bool = False) -> int:
-    from .registry import all_stages, did_you_mean
-    from .stage_docs import markdown_reference, text_reference
+    # from the generated catalogue when it is current and no plug-in is installed (no pydantic, no
+    # declarations imported), else built live: the same text either way (pipeline/stage_catalogue.py)
+    from .stage_catalogue import reference
 
-    registry = all_stages()
-    if name is not None and name not in registry:
-        print(f"cloudgrid: error: unknown stage {name!r}{did_you_mean(name, registry)}", file=sys.stderr)
+    text, error = reference(name, markdown=markdown)
+    if text is None:
+        print(f"cloudgrid: error: {error}", file=sys.stderr)
         return 2
-    print(markdown_reference() if markdown else text_reference(name), end="")
+    print(text, end="")
     return 0
 
 

@@ -13,12 +13,10 @@ named earlier stage when the config says so.
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import pkgutil
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from importlib import metadata
 from typing import Any
 
 from .errors import ConfigError
@@ -33,6 +31,7 @@ from .params import (  # noqa: F401
     param,
     path_role,
 )
+from .suggest import did_you_mean  # (also imported from here by the config and the batch code)
 
 # Artifact kinds a stage may consume or produce.
 KINDS = ("cloud", "counters", "probability", "ternary", "files", "depth", "scans", "reference")
@@ -118,6 +117,8 @@ def load_builtin_stages() -> None:
     global _loaded
     if _loaded:
         return
+    from importlib import metadata  # (~50 ms: only when the stages are listed)
+
     for module in builtin_modules():
         importlib.import_module(module)
     for entry in metadata.entry_points(group=ENTRY_POINT_GROUP):
@@ -149,14 +150,3 @@ def get_stage(name: str) -> StageSpec:
     if name not in stages:
         raise ConfigError(f"unknown stage {name!r}{did_you_mean(name, stages)}")
     return stages[name]
-
-
-def did_you_mean(word: str, choices: Any) -> str:
-    """``" (did you mean 'x'?)"`` for the closest of ``choices``, or the list of choices."""
-    choices = list(choices)
-    close = difflib.get_close_matches(str(word), choices, n=1, cutoff=0.6)
-    if close:
-        return f" (did you mean {close[0]!r}?)"
-    if len(choices) <= 12:
-        return f" (expected one of: {', '.join(choices)})"
-    return ""

@@ -4,8 +4,8 @@ Each command runs in a fresh interpreter through a small runner that calls ``pip
 writes ``sorted(sys.modules)`` to a file. ``cloudgrid --help``, ``stages``, ``validate`` and a fully cached
 run must not have imported Open3D, OpenCV, scikit-image, numba, SciPy or rich: those load inside the stage
 (or library function) that uses them. ``--help``, ``stages`` and ``validate`` import no NumPy either
-(declarations import it inside their run wrappers; params validators do without it), and ``--help`` no
-pydantic. No timing here; ``bench/speed.py`` times the commands.
+(declarations import it inside their run wrappers; params validators do without it), and ``--help`` and
+``stages`` no pydantic. No timing here; ``bench/speed.py`` times the commands.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import yaml
 
 from pipeline import run
 from pipeline.open3d_plotly import MODULE as STAND_IN
+from pipeline.stage_catalogue import load_catalogue
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -117,11 +118,13 @@ def test_listing_and_validating_import_no_heavy_library(tmp_path, request, argv)
     code, modules, _ = run_fresh(tmp_path, *argv)
     assert code == 0
     assert heavy_in(modules) == []
-    assert "pipeline.stages.grid" in modules or argv == ("--help",)  # the registry scan did run
-    if argv != ("validate", "configs/kitti00.yaml"):  # (its export.map_server loads NumPy: see below)
+    if argv[0] == "validate":
+        assert "pipeline.stages.grid" in modules  # the registry scan did run
+    else:
         assert "numpy" not in modules
-    if argv == ("--help",):
-        assert "pydantic" not in modules and "yaml" not in modules
+    if argv == ("--help",) or argv == ("stages",) and load_catalogue() is not None:
+        # stages prints the generated catalogue when it is current (else tests/test_startup_catalogue.py fails)
+        assert "pydantic" not in modules and "yaml" not in modules and "pipeline.stages.grid" not in modules
 
 
 def test_validating_imports_no_numpy(tmp_path):
