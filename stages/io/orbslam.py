@@ -197,8 +197,8 @@ def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, traject
 def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, trajectory_format: str = "auto",
                               times_path: str | Path | None = None, up: str = "-y", units: str = "slam",
                               fov_x_deg: float = 90.0, fov_y_deg: float = 70.0, min_range: float = 0.1,
-                              max_range: float | None = None, progress: ProgressCallback | None = None
-                              ) -> tuple[PointMap, dict]:
+                              max_range: float | None = None, progress: ProgressCallback | None = None,
+                              cloud_frame: str = "trajectory") -> tuple[PointMap, dict]:
     r"""Load a plain trajectory plus a point cloud without observations; visibility from camera frustums.
 
     Parameters
@@ -215,6 +215,9 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
         Visible distances from a camera, the cloud's units. ``max_range`` None: :func:`default_max_range`.
     progress : callable, optional
         ``progress(done, total, description)`` over the keyframes.
+    cloud_frame : {"trajectory", "auto", "estimate"}
+        Whether the cloud is in the trajectory's frame, or its similarity to it is estimated (``auto``:
+        when it is detectably off): :func:`~stages.transform.align_cloud.place_cloud`.
 
     Returns
     -------
@@ -222,7 +225,8 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
         In the SLAM world frame; every point an OBSTACLE.
     report : dict
         ``keyframes``, ``map_points``, ``observations``, ``unobserved_points``, and ``max_range`` (the
-        value in effect) with ``max_range_rule``.
+        value in effect) with ``max_range_rule``; ``cloud_offset`` and ``cloud_frame`` (and the fit's
+        numbers when estimated) unless ``cloud_frame`` is ``trajectory``.
 
     Warns
     -----
@@ -240,6 +244,11 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
     """
     times, positions, rotations = read_trajectory(trajectory, trajectory_format, times_path)
     points = read_point_cloud(cloud)
+    placed = {}
+    if cloud_frame != "trajectory":
+        from ..transform.align_cloud import place_cloud
+
+        points, placed = place_cloud(points, positions, rotations, up=up, cloud_frame=cloud_frame, fov_y_deg=fov_y_deg)
     rule = "given"
     if max_range is None:
         max_range, rule = default_max_range(positions, points), "10 x median keyframe spacing"
@@ -258,7 +267,7 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
                       stacklevel=2)
     return cloud_map, {"keyframes": int(len(times)), "map_points": int(len(points)),
                        "observations": int(obs_frame.size), "unobserved_points": int((~observed).sum()),
-                       "max_range": round(float(max_range), 6), "max_range_rule": rule}
+                       "max_range": round(float(max_range), 6), "max_range_rule": rule, **placed}
 
 
 #: more observations than this get a warning naming ``max_range``

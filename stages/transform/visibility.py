@@ -14,7 +14,8 @@ def frustum_visibility(points: np.ndarray, positions: np.ndarray, rotations: np.
     """Find the points each camera would see: inside its frustum and between ``min_range`` and ``max_range``.
 
     Cameras look along their +z axis with x right and y down (ORB-SLAM, KITTI, TUM convention).
-    Occlusion is not modelled. Candidate points come from an Open3D KD-tree radius search.
+    Occlusion is not modelled. Candidate points come from a SciPy KD-tree radius search (no Open3D: its
+    import alone took seconds), in blocks of cameras.
 
     Parameters
     ----------
@@ -29,7 +30,7 @@ def frustum_visibility(points: np.ndarray, positions: np.ndarray, rotations: np.
     min_range, max_range : float
         Distance limits from the camera centre, in the cloud's units.
     progress : callable, optional
-        ``progress(done, total, description)``, told after each camera.
+        ``progress(done, total, description)``, told after each block of cameras.
 
     Returns
     -------
@@ -48,25 +49,33 @@ def frustum_visibility(points: np.ndarray, positions: np.ndarray, rotations: np.
     >>> frames.tolist(), seen.tolist()
     ([0, 0, 1], [0, 4, 1])
     """
-    import open3d as o3d
+    from scipy.spatial import cKDTree
 
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points, np.float64)))
-    tree = o3d.geometry.KDTreeFlann(pcd)
+    points = np.ascontiguousarray(points, np.float64)
+    positions = np.asarray(positions, np.float64)
+    tree = cKDTree(points)
     tan_x = np.tan(np.radians(fov_x_deg) / 2)
     tan_y = np.tan(np.radians(fov_y_deg) / 2)
+    blocks = range(0, len(positions), _CAMERAS_PER_BLOCK)
     frames, pts = [], []
-    for f in tracked(range(len(positions)), total=len(positions), description="frustum visibility",
-                     progress=progress):
-        _, idx, _ = tree.search_radius_vector_3d(positions[f], max_range)
-        idx = np.asarray(idx, dtype=np.int64)
-        if idx.size == 0:
+    for start in tracked(blocks, total=len(blocks), description="frustum visibility", progress=progress):
+        stop = min(start + _CAMERAS_PER_BLOCK, len(positions))
+        pairs = cKDTree(positions[start:stop]).sparse_distance_matrix(tree, max_range, output_type="ndarray")
+        if not pairs.size:
             continue
-        cam = (points[idx] - positions[f]) @ rotations[f]  # world → camera: R^T (p - c)
+        frame = pairs["i"].astype(np.int64) + start
+        idx = pairs["j"].astype(np.int64)
+        # world → camera: R^T (p - c), one rotation per candidate pair
+        cam = np.einsum("nij,ni->nj", rotations[frame], points[idx] - positions[frame])
         z = cam[:, 2]
         seen = (z > 0) & (np.abs(cam[:, 0]) <= tan_x * z) & (np.abs(cam[:, 1]) <= tan_y * z)
         seen &= np.einsum("ij,ij->i", cam, cam) >= min_range * min_range
-        frames.append(np.full(int(seen.sum()), f, np.int64))
+        frames.append(frame[seen])
         pts.append(idx[seen])
     if not frames:
         return np.zeros(0, np.int32), np.zeros(0, np.int32)
     return sort_observations(np.concatenate(frames), np.concatenate(pts))
+
+
+#: cameras per radius-search block (bounds the candidate pairs held at once)
+_CAMERAS_PER_BLOCK = 128

@@ -1,0 +1,376 @@
+"""A point cloud saved in another frame than its keyframe trajectory: detect it, and estimate the similarity.
+
+A trajectory + cloud pair (ORB-SLAM3's keyframe TUM file and an OBJ of map points) must share one world
+frame; when the two files come from different runs or maps they do not, and the grid casts rays from
+cameras that see nothing. :func:`cloud_offset` measures it (the median distance from a map point to the
+nearest keyframe, in keyframe spacings: 2.7 … 3.7 on the shared ORB-SLAM2/3 runs whose files belong
+together, 82 on ORB-SLAM3 run A); :func:`fit_cloud_to_trajectory` estimates the similarity that puts the
+trajectory back into the cloud's streets and corridors.
+
+The fit works in the ground plane (the trajectory's ``up`` axis is taken as the cloud's too; a monocular
+SLAM world is a camera frame, so a second run's world differs from the first by a turn about the vertical,
+a shift and a scale). It rasterises the keyframe path and the cloud, blurs both and finds, for each
+candidate turn and scale, the shift of greatest normalised cross-correlation by FFT (coarse grid of turns
+and scales, then a finer one around the best candidates). The height offset is the one under which the
+most points fall inside the cameras' vertical field of view.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .frames import up_axis_basis
+
+#: a cloud whose median point lies farther than this many keyframe spacings from every keyframe is not
+#: in the trajectory's frame (the shared runs whose files belong together: 2.7 … 3.7; run A: 82)
+OFFSET_LIMIT = 20.0
+
+
+def keyframe_spacing(positions: np.ndarray) -> float:
+    """The median distance between consecutive distinct keyframe positions (0 with fewer than two).
+
+    >>> keyframe_spacing(np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0, 0], [0.3, 0, 0]]))
+    0.15
+    """
+    steps = np.linalg.norm(np.diff(np.asarray(positions, np.float64), axis=0), axis=1)
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if steps.size else 0.0
+
+
+def cloud_offset(points: np.ndarray, positions: np.ndarray, *, sample: int = 20_000) -> float:
+    """How far the cloud lies from its trajectory: the median point-to-nearest-keyframe distance, in spacings.
+
+    Parameters
+    ----------
+    points : (P, 3) float
+        The cloud.
+    positions : (F, 3) float
+        Keyframe positions, same frame and units.
+    sample : int
+        At most this many points are measured (an even stride through the cloud).
+
+    Returns
+    -------
+    float
+        In keyframe spacings (:func:`keyframe_spacing`); ``nan`` when the spacing is 0.
+
+    Examples
+    --------
+    >>> track = np.c_[np.arange(10) * 0.1, np.zeros(10), np.zeros(10)]
+    >>> round(cloud_offset(track + [0, 0.3, 0], track), 6)   # every point 3 spacings beside the path
+    3.0
+    """
+    from scipy.spatial import cKDTree
+
+    spacing = keyframe_spacing(positions)
+    if spacing <= 0:
+        return float("nan")
+    points = np.asarray(points, np.float64)
+    subset = points[:: max(1, len(points) // sample)]
+    distance, _ = cKDTree(np.asarray(positions, np.float64)).query(subset)
+    return float(np.median(distance) / spacing)
+
+
+def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray, *, up: str,
+                cloud_frame: str = "trajectory", fov_y_deg: float = 70.0) -> tuple[np.ndarray, dict]:
+    """Put a cloud into its trajectory's frame: trust it, or estimate the similarity when it is detectably off.
+
+    Parameters
+    ----------
+    points : (P, 3) float
+        The cloud.
+    positions, rotations : (F, 3), (F, 3, 3) float
+        The keyframes (camera centres, camera→world rotations).
+    up : str
+        The trajectory world's up axis.
+    cloud_frame : {"trajectory", "auto", "estimate"}
+        ``trajectory``: the cloud is in the trajectory's frame (nothing changes); ``auto``: so is it, unless
+        its :func:`cloud_offset` exceeds :data:`OFFSET_LIMIT`, in which case the similarity is estimated
+        (:func:`fit_cloud_to_trajectory`) and applied, with a warning; ``estimate``: always estimated.
+    fov_y_deg : float
+        Vertical field of view (the fit's height offset).
+
+    Returns
+    -------
+    points : (P, 3) float64
+        The cloud in the trajectory's frame and units.
+    report : dict
+        ``cloud_offset`` (in keyframe spacings, before) and ``cloud_frame`` (``trajectory`` or
+        ``estimated``); when estimated also ``cloud_offset_after``, ``cloud_scale``, ``cloud_yaw_deg``,
+        ``cloud_shift`` and ``cloud_fit_score`` / ``cloud_fit_runner_up``.
+
+    Warns
+    -----
+    UserWarning
+        When ``auto`` found the cloud off its trajectory (naming ``cloud_frame``).
+
+    Examples
+    --------
+    >>> track = np.c_[np.arange(10) * 0.1, np.zeros(10), np.zeros(10)]
+    >>> placed, report = place_cloud(track + [0, 0, 0.3], track, np.tile(np.eye(3), (10, 1, 1)), up="-y",
+    ...                              cloud_frame="auto")
+    >>> report
+    {'cloud_offset': 3.0, 'cloud_frame': 'trajectory'}
+    """
+    import warnings
+
+    if cloud_frame not in ("trajectory", "auto", "estimate"):
+        raise ValueError(f"cloud_frame must be 'trajectory', 'auto' or 'estimate' (got {cloud_frame!r})")
+    points = np.asarray(points, np.float64)
+    offset = cloud_offset(points, positions)
+    report = {"cloud_offset": round(offset, 3), "cloud_frame": "trajectory"}
+    if cloud_frame == "trajectory" or (cloud_frame == "auto" and not offset > OFFSET_LIMIT):
+        return points, report
+    fit = fit_cloud_to_trajectory(points, positions, rotations, up=up, fov_y_deg=fov_y_deg)
+    moved = fit["scale"] * points @ fit["rotation"].T + fit["translation"]
+    after = cloud_offset(moved, positions)
+    report.update({"cloud_frame": "estimated", "cloud_offset_after": round(after, 3),
+                   "cloud_scale": round(fit["scale"], 6), "cloud_yaw_deg": round(fit["yaw_deg"], 2),
+                   "cloud_shift": [round(float(v), 4) for v in fit["translation"]],
+                   "cloud_fit_score": round(fit["coarse_score"], 3), "cloud_fit_runner_up": round(fit["runner_up"], 3)})
+    if cloud_frame == "auto":
+        warnings.warn(f"the cloud is not in its trajectory's frame (its median point lies {offset:.0f} keyframe "
+                      f"spacings from every keyframe): a similarity was estimated (scale {fit['scale']:.4g}, turn "
+                      f"{fit['yaw_deg']:.1f} deg about {up}) and applied, leaving {after:.1f} spacings; save the "
+                      "trajectory and the map points from the same run and map, or set cloud_frame: trajectory",
+                      stacklevel=2)
+    return moved, report
+
+
+def fit_cloud_to_trajectory(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray, *, up: str,
+                            fov_y_deg: float = 70.0, max_range: float | None = None) -> dict:
+    """Estimate the similarity ``trajectory frame ≈ s R cloud + t`` that puts the path into the cloud's streets.
+
+    Parameters
+    ----------
+    points : (P, 3) float
+        The cloud, in its own frame and units.
+    positions : (F, 3) float
+        Keyframe positions (F ≥ 3, not all at one place).
+    rotations : (F, 3, 3) float
+        Camera→world rotations of the keyframes (for the height offset).
+    up : str
+        The trajectory world's up axis (``"-y"`` for ORB-SLAM), taken as the cloud's.
+    fov_y_deg : float
+        Vertical field of view, for the height offset.
+    max_range : float, optional
+        Visible distance for the height offset (default: 10 keyframe spacings).
+
+    Returns
+    -------
+    dict
+        ``scale``, ``rotation`` (3, 3), ``translation`` (3,): apply as ``s * points @ R.T + t``;
+        ``yaw_deg`` (the turn about ``up``), ``score`` (the normalised cross-correlation of the
+        blurred path and cloud images at the fit, 0 … 1, on the finest cells), ``coarse_score`` (the
+        same on the coarse cells) and ``runner_up`` (the best coarse score of a candidate more than 20°
+        or 20 % of scale away: close to ``coarse_score`` means ambiguous).
+
+    Examples
+    --------
+    A street grid with a path along its streets, the cloud turned by 90°, scaled by 2 and shifted:
+
+    >>> rng = np.random.default_rng(0)
+    >>> path = np.concatenate([np.c_[np.linspace(0, 20, 200), np.zeros(200)],
+    ...                        np.c_[np.full(150, 20), np.linspace(0, 15, 150)],
+    ...                        np.c_[np.linspace(20, 5, 150), np.full(150, 15)]])
+    >>> walls = np.concatenate([path + [0, 1], path - [0, 1], path + [1, 0], path - [1, 0]])
+    >>> walls += rng.normal(0, 0.1, walls.shape)
+    >>> positions = np.c_[path[:, 0], np.zeros(len(path)), path[:, 1]]
+    >>> cloud3 = np.c_[walls[:, 0], rng.normal(0, 0.3, len(walls)), walls[:, 1]]
+    >>> turn = np.array([[0.0, 0, -1], [0, 1, 0], [1, 0, 0]])   # 90° about y
+    >>> moved = 2.0 * cloud3 @ turn.T + [5.0, 0.0, -3.0]
+    >>> fit = fit_cloud_to_trajectory(moved, positions, np.tile(np.eye(3), (len(path), 1, 1)), up="-y")
+    >>> back = fit["scale"] * moved @ fit["rotation"].T + fit["translation"]
+    >>> bool(np.median(np.abs(back - cloud3)[:, [0, 2]]) < 0.2), round(fit["scale"], 1)
+    (True, 0.5)
+    """
+    basis = up_axis_basis(up)  # map = basis @ world: rows x, y (ground plane), z (up)
+    path = np.asarray(positions, np.float64) @ basis.T
+    cloud = np.asarray(points, np.float64) @ basis.T
+    spacing = keyframe_spacing(positions)
+    if spacing <= 0 or len(path) < 3:
+        raise ValueError("the trajectory needs three keyframes at distinct places to fit the cloud to it")
+    dense = _densify(path[:, :2], spacing)
+    yaw, scale, offset_xy, score, coarse = _ground_fit(dense, cloud[:, :2], spacing)
+    far = [c[3] for c in coarse if abs(_wrap(c[0] - yaw)) > np.radians(20) or abs(np.log(c[1] / scale)) > 0.2]
+    turn = np.eye(3)
+    turn[:2, :2] = _turn(yaw)
+    moved = scale * cloud @ turn.T
+    moved[:, :2] += offset_xy
+    height = _height_offset(moved, path, basis, np.asarray(rotations, np.float64), fov_y_deg,
+                            10 * spacing if max_range is None else max_range)
+    offset = np.array([*offset_xy, height])
+    rotation = basis.T @ turn @ basis
+    return {"scale": float(scale), "rotation": rotation, "translation": basis.T @ offset,
+            "yaw_deg": float(np.degrees(_wrap(yaw))), "score": float(score),
+            "coarse_score": float(coarse[0][3]), "runner_up": float(max(far)) if far else 0.0}
+
+
+def _ground_fit(dense: np.ndarray, cloud_xy: np.ndarray, spacing: float) -> tuple:
+    """``(yaw, scale, offset, score, coarse candidates)`` of ``path ≈ scale R(yaw) cloud + offset`` in the plane:
+    coarse turns and scales over the whole cloud, then two finer levels around the best candidates.
+    """
+    lo, hi = np.percentile(cloud_xy, [2, 98], axis=0)
+    flat = cloud_xy[np.all((cloud_xy >= lo) & (cloud_xy <= hi), axis=1)]
+    flat = flat[:: max(1, len(flat) // 40_000)]
+    pivot = np.median(flat, axis=0)
+    radius = float(np.median(np.linalg.norm(flat - pivot, axis=1)))
+    if radius <= 0:
+        raise ValueError("the cloud's points all lie at one place: no similarity can be fitted to it")
+    scale0 = float(np.median(np.linalg.norm(dense - np.median(dense, axis=0), axis=1))) / radius
+    start = (0.0, scale0, np.median(dense, axis=0) - scale0 * pivot)
+    coarse = _refine(dense, flat, [start], cell=12 * spacing, sigma=1.0, yaws=np.arange(0, 360, 6.0),
+                     scales=np.exp(np.linspace(np.log(0.55), np.log(1.8), 11)), crop=None, keep=660)
+    middle = _refine(dense, flat, coarse[:4], cell=3 * spacing, sigma=1.5, yaws=np.arange(-3, 3.1, 3.0),
+                     scales=np.exp(np.linspace(-0.12, 0.12, 3)), crop=20 * spacing, keep=1)
+    fine = _refine(dense, flat, sorted(middle, key=lambda c: -c[3])[:2], cell=1.5 * spacing, sigma=2.0,
+                   yaws=np.arange(-1.0, 1.1, 1.0), scales=np.exp(np.linspace(-0.03, 0.03, 3)),
+                   crop=10 * spacing, keep=1)
+    if not fine:
+        raise ValueError("no turn and scale puts the trajectory into the cloud (the cloud is far off every path)")
+    yaw, scale, offset_xy, score = max(fine, key=lambda c: c[3])
+    return yaw, scale, offset_xy, score, coarse
+
+
+def _wrap(angle: float) -> float:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _densify(xy: np.ndarray, spacing: float) -> np.ndarray:
+    """The polyline through ``xy`` sampled every half spacing (jumps longer than 20 spacings left open)."""
+    pieces = [xy[:1]]
+    for a, b in zip(xy[:-1], xy[1:], strict=True):
+        length = float(np.linalg.norm(b - a))
+        if 0 < length <= 20 * spacing:
+            steps = int(np.ceil(2 * length / spacing))
+            pieces.append(a + np.outer(np.arange(1, steps + 1) / steps, b - a))
+        else:
+            pieces.append(b[None])
+    return np.concatenate(pieces)
+
+
+def _turn(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def _refine(path: np.ndarray, cloud: np.ndarray, candidates: list, *, cell: float, sigma: float, yaws: np.ndarray,
+            scales: np.ndarray, crop: float | None, keep: int) -> list[tuple[float, float, np.ndarray, float]]:
+    """Around each candidate ``(yaw, scale, offset, ...)`` (``path ≈ scale R(yaw) cloud + offset``), turns of
+    ``yaws`` degrees and scalings of ``scales`` about the path's centre; the best ``keep`` of each, composed.
+    """
+    centre = np.median(path, axis=0)
+    out = []
+    for yaw, scale, offset, *_ in candidates:
+        first = scale * cloud @ _turn(yaw).T + offset
+        if crop is not None:
+            first = first[np.all((first >= path.min(axis=0) - crop) & (first <= path.max(axis=0) + crop), axis=1)]
+        if len(first) < 10:
+            continue
+        for yaw2, scale2, shift2, score in _search(path, first, centre, cell=cell, sigma=sigma,
+                                                   yaws=np.radians(yaws), scales=scales)[:keep]:
+            # p = s2 R2 (s R q + o - c) + t2
+            out.append((yaw + yaw2, scale * scale2, scale2 * _turn(yaw2) @ (offset - centre) + shift2, score))
+    out.sort(key=lambda c: -c[3])
+    return out
+
+
+def _search(target: np.ndarray, source: np.ndarray, pivot: np.ndarray, *, cell: float, sigma: float,
+            yaws: np.ndarray, scales: np.ndarray) -> list[tuple[float, float, np.ndarray, float]]:
+    """Candidates ``(yaw, scale, shift, score)``, best first, with ``target ≈ scale R(yaw) (source - pivot) + shift``.
+
+    For each turn and scale, the shift is the FFT's peak of the cross-correlation of the blurred binary
+    rasters (the blur applied in the frequency domain, to the target twice); the score is the peak over
+    the two blurred images' norms.
+    """
+    lo, hi = target.min(axis=0), target.max(axis=0)
+    reach = float(np.percentile(np.linalg.norm(source - pivot, axis=1), 99)) * float(scales.max())
+    size = int(2 ** np.ceil(np.log2((max(hi - lo) + 2 * reach) / cell + 8 * sigma)))
+    origin = (lo + hi) / 2 - size * cell / 2
+    freq_y = np.fft.fftfreq(size)[:, None]
+    freq_x = np.fft.rfftfreq(size)[None, :]
+    # a Gaussian's transfer function
+    blur = np.exp(-2 * (np.pi * sigma) ** 2 * (freq_y ** 2 + freq_x ** 2)).astype(np.float32)
+    target_f = np.fft.rfft2(_binary(target, origin, cell, size)) * blur
+    weight = np.ones(size // 2 + 1)
+    weight[1:(size + 1) // 2] = 2.0  # rfft2 keeps half the spectrum: Parseval's weights
+    target_norm = np.sqrt(float((np.abs(target_f) ** 2 * weight).sum()) / size ** 2)
+    target_f = np.conj(target_f) * blur
+    middle = np.full(2, size // 2)
+    # the rasters are binary: one point per cell of a quarter of the finest cell the search draws
+    quantum = cell / (2 * float(scales.max()))
+    cells = np.floor((source - pivot) / quantum).astype(np.int64)
+    low = cells.min(axis=0)
+    cells -= low
+    width = int(cells[:, 1].max()) + 1
+    key = np.unique(cells[:, 0] * width + cells[:, 1])
+    source = (np.c_[key // width, key % width] + low + 0.5) * quantum + pivot
+    found = []
+    for yaw in yaws:
+        turned = (source - pivot) @ _turn(yaw).T
+        images = np.stack([_binary(scale * turned, -middle * cell, cell, size) for scale in scales])
+        images_f = np.fft.rfft2(images)
+        norms = np.sqrt((np.abs(images_f * blur) ** 2 * weight).sum(axis=(1, 2)) / size ** 2)
+        corr = np.fft.irfft2(images_f * target_f, s=(size, size))  # corr[k] = sum_x image[x + k] target[x]
+        flat_corr = corr.reshape(len(scales), -1)
+        peaks = np.argmax(flat_corr, axis=1)
+        for scale, peak, value, norm in zip(scales, peaks, flat_corr[np.arange(len(scales)), peaks], norms,
+                                            strict=True):
+            if norm == 0:
+                continue
+            lag = (np.array(np.unravel_index(int(peak), (size, size))) + size // 2) % size - size // 2
+            score = float(value) / (norm * target_norm)
+            found.append((float(yaw), float(scale), origin + (middle - lag) * cell, score))
+    found.sort(key=lambda c: -c[3])
+    return found
+
+
+def _binary(xy: np.ndarray, origin: np.ndarray, cell: float, size: int) -> np.ndarray:
+    idx = np.floor((xy - origin) / cell).astype(np.int64)
+    idx = idx[np.all((idx >= 0) & (idx < size), axis=1)]
+    image = np.zeros((size, size), np.float32)
+    image[idx[:, 0], idx[:, 1]] = 1.0
+    return image
+
+
+def _height_offset(moved: np.ndarray, path: np.ndarray, basis: np.ndarray, rotations: np.ndarray,
+                   fov_y_deg: float, max_range: float) -> float:
+    """The vertical shift (map z) under which the most (keyframe, point) pairs within ``max_range`` in the
+    ground plane have the point inside the keyframe's vertical field of view.
+
+    For each pair the shifts that keep the point in view form an interval (three linear conditions on the
+    shift: in front, below the top edge, above the bottom edge); the answer is the middle of the shifts
+    covered by the most intervals.
+    """
+    from scipy.spatial import cKDTree
+
+    subset = moved[:: max(1, len(moved) // 5_000)]
+    path, rotations = path[:: max(1, len(path) // 500)], rotations[:: max(1, len(path) // 500)]
+    pairs = cKDTree(path[:, :2]).sparse_distance_matrix(cKDTree(subset[:, :2]), max_range, output_type="ndarray")
+    frame, idx = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    if idx.size == 0:
+        return float(np.median(path[:, 2]) - np.median(moved[:, 2]))
+    rel = subset[idx] - path[frame]
+    forward = (rotations[:, :, 2] @ basis.T)[frame]  # camera z and y axes in map coordinates
+    down = (rotations[:, :, 1] @ basis.T)[frame]
+    tan_y = np.tan(np.radians(fov_y_deg) / 2)
+    z0, y0 = np.einsum("ij,ij->i", rel, forward), np.einsum("ij,ij->i", rel, down)
+    a, b = forward[:, 2], down[:, 2]  # d z / d shift, d y / d shift
+    lo, hi = np.full(len(rel), -np.inf), np.full(len(rel), np.inf)
+    for c, m in ((z0, a), (tan_y * z0 - y0, tan_y * a - b), (tan_y * z0 + y0, tan_y * a + b)):  # c + m dz >= 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = -c / m
+        lo = np.where(m > 0, np.maximum(lo, root), lo)
+        hi = np.where(m < 0, np.minimum(hi, root), hi)
+        hi = np.where((m == 0) & (c < 0), -np.inf, hi)
+    ok = lo < hi
+    if not ok.any():
+        return float(np.median(path[:, 2]) - np.median(moved[:, 2]))
+    events = np.concatenate([lo[ok], hi[ok]])
+    steps = np.concatenate([np.ones(ok.sum()), -np.ones(ok.sum())])
+    order = np.lexsort((steps, events))  # at a tie, closings (-1) first
+    cover = np.cumsum(steps[order])
+    best = int(np.argmax(cover))
+    ends = events[order]
+    upper = ends[best + 1] if best + 1 < len(ends) else ends[best]
+    return float((ends[best] + upper) / 2)
