@@ -95,16 +95,6 @@ def run_fresh(tmp_path: Path, *argv: str, preload: str = "") -> tuple[int, list[
     return record["code"], record["modules"], proc.stdout
 
 
-def without_map_server(config: Path) -> Path:
-    """The same pipeline without ``export.map_server``: its threshold check loads NumPy (the Nav2 loader's
-    float32 rules, :mod:`stages.io.map_thresholds`), the one validator that does."""
-    data = yaml.safe_load(config.read_text())
-    data["stages"] = [s for s in data["stages"] if s["stage"] != "export.map_server"]
-    out = config.with_name("no_map_server.yaml")
-    out.write_text(yaml.safe_dump(data, sort_keys=False))
-    return out
-
-
 def heavy_in(modules: list[str]) -> list[str]:
     # (the stand-in for open3d.visualization.draw_plotly that ``import pipeline`` installs is no import of Open3D)
     return sorted({m.split(".")[0] for m in modules if m.split(".")[0] in HEAVY and m != STAND_IN})
@@ -118,10 +108,9 @@ def test_listing_and_validating_import_no_heavy_library(tmp_path, request, argv)
     code, modules, _ = run_fresh(tmp_path, *argv)
     assert code == 0
     assert heavy_in(modules) == []
+    assert "numpy" not in modules
     if argv[0] == "validate":
         assert "pipeline.stages.grid" in modules  # the registry scan did run
-    else:
-        assert "numpy" not in modules
     if argv == ("--help",) or argv == ("stages",) and load_catalogue() is not None:
         # stages prints the generated catalogue when it is current (else tests/test_startup_catalogue.py fails)
         assert "pydantic" not in modules and "yaml" not in modules and "pipeline.stages.grid" not in modules
@@ -129,20 +118,12 @@ def test_listing_and_validating_import_no_heavy_library(tmp_path, request, argv)
 
 def test_validating_imports_no_numpy(tmp_path):
     """Every built-in declaration is imported (the registry scan) and a pipeline of ORB loading, both
-    classifiers, counters, smoothing, log-odds, thresholds and the NPZ exporter validated, without NumPy."""
-    config = without_map_server(write_small_dump(tmp_path))
-    code, modules, stdout = run_fresh(tmp_path, "validate", str(config))
-    assert code == 0 and ": ok (11 stages" in stdout, stdout
-    assert "pipeline.stages.load.rgbd" in modules and "pipeline.stages.load.scans" in modules
+    classifiers, counters, smoothing, log-odds, thresholds and the map_server (its Nav2 threshold check:
+    tests/test_startup_thresholds.py) and NPZ exporters validated, without NumPy (no shared data needed)."""
+    code, modules, stdout = run_fresh(tmp_path, "validate", str(write_small_dump(tmp_path)))
+    assert code == 0 and ": ok (12 stages" in stdout, stdout
+    assert "pipeline.stages.load.rgbd" in modules and "stages.io.map_thresholds" in modules
     assert "numpy" not in modules and heavy_in(modules) == []
-
-
-def test_validating_map_server_thresholds_loads_numpy(tmp_path):
-    """The exception, pinned so that it is known: export.map_server's thresholds are checked with the Nav2
-    loader's rules in NumPy (float32 like Nav2 jazzy)."""
-    code, modules, _ = run_fresh(tmp_path, "validate", str(write_small_dump(tmp_path)))
-    assert code == 0
-    assert "numpy" in modules and "stages.io.map_thresholds" in modules
 
 
 def test_the_check_sees_an_eager_import(tmp_path):

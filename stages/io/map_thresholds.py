@@ -10,9 +10,19 @@ default" (:func:`saver_thresholds`).
 
 from __future__ import annotations
 
-import numpy as np
+import math
+import struct
+from typing import TYPE_CHECKING
 
-from .map_pixels import NAV2_VERSIONS, map_server_occupancy
+if TYPE_CHECKING:
+    import numpy as np
+
+# NumPy (and map_pixels, which imports it) only in scale_greys: the threshold checks are plain Python, so
+# that validating a config loads no NumPy (issue 13). tests/test_startup_thresholds.py checks that the
+# one-grey loader below gives map_server_occupancy's values.
+
+#: :data:`stages.io.map_pixels.NAV2_VERSIONS`
+_NAV2_VERSIONS = ("jazzy", "humble")
 
 FREE_GREY, UNKNOWN_GREY, OCCUPIED_GREY = 254, 205, 0  # map_saver's trinary values (negate 0)
 #: (free_thresh, occupied_thresh) for a 0 threshold: what Nav2's saver writes in a trinary YAML
@@ -50,6 +60,30 @@ def saver_thresholds(mode: str, free_thresh: float, occupied_thresh: float) -> t
     return (free_thresh or free_default), (occupied_thresh or occupied_default)
 
 
+def _f32(x: float) -> float:
+    """``x`` rounded to float32 (an operation on float32 values done in float64 and then rounded this way
+    gives the float32 result: float64 has more than twice float32's precision).
+    """
+    return struct.unpack("f", struct.pack("f", x))[0]
+
+
+def _grey_loads_as(grey: int, *, negate: bool, nav2: str, free_thresh: float, occupied_thresh: float) -> int:
+    """:func:`~stages.io.map_pixels.map_server_occupancy` of one grey pixel of a trinary map, in plain Python."""
+    q = grey * 257.0  # 16-bit quanta
+    if nav2 == "humble":
+        shade = (q + q + q) / 3.0 / 65535.0
+        occ = shade if negate else 1.0 - shade
+        return 100 if occupied_thresh < occ else 0 if occ < free_thresh else -1
+    c = _f32(q)  # GraphicsMagick's float32 luma, then /257 truncated, then Nav2's float32 tests
+    y = _f32(_f32(_f32(_f32(0.299) * c) + _f32(_f32(0.587) * c)) + _f32(_f32(0.114) * c))
+    grey8 = min(max(math.floor(y + 0.5), 0), 65535) // 257
+    n = _f32(grey8 / 255.0)
+    if not negate:
+        n = _f32(1.0 - n)
+    value = 100 if n >= _f32(occupied_thresh) else -1
+    return 0 if n <= _f32(free_thresh) else value
+
+
 def _check_order(free_thresh: float, occupied_thresh: float) -> None:
     if not 0.0 <= free_thresh < occupied_thresh <= 1.0:
         raise ValueError(f"need 0 <= free_thresh < occupied_thresh <= 1 on occupancy "
@@ -59,7 +93,7 @@ def _check_order(free_thresh: float, occupied_thresh: float) -> None:
 def check_trinary_thresholds(free_thresh: float, occupied_thresh: float) -> None:
     """Raise ValueError unless both Nav2 versions read the free / unknown / occupied greys back unchanged.
 
-    Each grey (and its negated grey) is loaded with :func:`~stages.io.map_pixels.map_server_occupancy`
+    Each grey (and its negated grey) is loaded as :func:`~stages.io.map_pixels.map_server_occupancy`
     under ``jazzy`` and ``humble``; unknown 205 must stay unknown, free 254 free, occupied 0 occupied.
 
     Parameters
@@ -81,14 +115,12 @@ def check_trinary_thresholds(free_thresh: float, occupied_thresh: float) -> None
     ValueError: 'free_thresh' 0.25 is unsafe: the unknown grey 205 would load as free in Nav2 jazzy; ...
     """
     _check_order(free_thresh, occupied_thresh)
-    for nav2 in NAV2_VERSIONS:
+    for nav2 in _NAV2_VERSIONS:
         for negate in (False, True):
-            greys = np.array([[FREE_GREY, UNKNOWN_GREY, OCCUPIED_GREY]], np.uint8)
-            if negate:
-                greys = 255 - greys
-            free, unknown, occupied = map_server_occupancy(greys, mode="trinary", negate=negate, nav2=nav2,
-                                                           free_thresh=free_thresh,
-                                                           occupied_thresh=occupied_thresh)[0].tolist()
+            free, unknown, occupied = (
+                _grey_loads_as(255 - g if negate else g, negate=negate, nav2=nav2, free_thresh=float(free_thresh),
+                               occupied_thresh=float(occupied_thresh))
+                for g in (FREE_GREY, UNKNOWN_GREY, OCCUPIED_GREY))
             how = f"in Nav2 {nav2}{' (negate 1)' if negate else ''}"
             if free != 0:
                 raise ValueError(f"'free_thresh' {free_thresh} is unsafe: the free grey {FREE_GREY} would load as "
@@ -153,6 +185,10 @@ def scale_greys(free_thresh: float, occupied_thresh: float, negate: bool = False
     >>> occupied, int(free[0]), int(free[50])
     (0, 191, 140)
     """
+    import numpy as np
+
+    from .map_pixels import NAV2_VERSIONS, map_server_occupancy
+
     check_scale_thresholds(free_thresh, occupied_thresh)
     greys = np.arange(256, dtype=np.uint8)[None, :]
     loaded = {nav2: map_server_occupancy(greys, mode="scale", negate=negate, free_thresh=free_thresh,
