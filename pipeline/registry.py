@@ -117,16 +117,24 @@ def load_builtin_stages() -> None:
     global _loaded
     if _loaded:
         return
-    from importlib import metadata  # (~50 ms: only when the stages are listed)
+    from .stage_catalogue import plugins_may_be_installed
 
     for module in builtin_modules():
         importlib.import_module(module)
-    for entry in metadata.entry_points(group=ENTRY_POINT_GROUP):
+    # importlib.metadata (~50-90 ms to import and scan) only when some distribution may declare the group
+    entries = () if not plugins_may_be_installed() else _entry_points()
+    for entry in entries:
         try:
             entry.load()
         except Exception as exc:  # a broken plug-in must say which one it is
             raise ConfigError(f"stage plug-in {entry.name!r} ({entry.value}) failed to load: {exc}") from exc
     _loaded = True
+
+
+def _entry_points() -> Iterable[Any]:
+    from importlib import metadata
+
+    return metadata.entry_points(group=ENTRY_POINT_GROUP)
 
 
 FAMILY_ORDER = ("load", "transform", "filter", "classify", "grid", "post", "eval", "export")
