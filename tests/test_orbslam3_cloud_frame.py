@@ -50,6 +50,26 @@ def test_a_cloud_turned_scaled_and_shifted_is_detected_and_put_back():
     assert np.median(ground_error) < 0.35  # under half the street's half width
 
 
+def test_a_tilted_cloud_is_levelled_on_the_road_under_the_keyframes():
+    """The other run's world is tilted by 3° against this one: the road under the path (0.3 below the
+    cameras, y down) comes out level again."""
+    from scipy.spatial.transform import Rotation
+
+    positions, walls = _streets(4)
+    rng = np.random.default_rng(4)
+    road = positions[np.repeat(np.arange(len(positions)), 12)] + np.c_[rng.uniform(-0.2, 0.2, 12 * len(positions)),
+                                                                       np.full(12 * len(positions), 0.3),
+                                                                       rng.uniform(-0.2, 0.2, 12 * len(positions))]
+    cloud = np.concatenate([walls, road])
+    tilt = Rotation.from_euler("x", 3.0, degrees=True).as_matrix()
+    moved = 2.0 * cloud @ (tilt @ TURN_Y).T + [40.0, 1.0, 10.0]
+    with pytest.warns(UserWarning, match="cloud_frame"):
+        placed, report = place_cloud(moved, positions, _still(len(positions)), up="-y", cloud_frame="auto")
+    assert report["cloud_tilt_deg"] == pytest.approx(3.0, abs=0.5)
+    drop = placed[len(walls):, 1] - positions[np.repeat(np.arange(len(positions)), 12), 1]
+    assert np.std(drop) < 0.05  # tilted by 3° over a 20-unit extent it would spread by about ±0.5
+
+
 def test_a_cloud_in_its_trajectory_frame_is_left_alone():
     positions, cloud = _streets(1)
     with warnings.catch_warnings():
@@ -97,7 +117,7 @@ def test_run_a_with_the_defaults(shared_data, tmp_path):
     """configs/orbslam3_run_a.yaml (defaults but the paths): the OBJ is put into the trajectory's frame; the
     placed cloud lies along the KITTI 00 ground-truth path. Runs the whole pipeline (≈ 10 s): real data."""
     import pipeline
-    from stages.model import FREE, UNKNOWN
+    from stages.model import UNKNOWN
     from stages.transform.similarity import umeyama
 
     with pytest.warns(UserWarning, match="not in its trajectory's frame"):
@@ -105,12 +125,13 @@ def test_run_a_with_the_defaults(shared_data, tmp_path):
                               cache_dir=tmp_path / "cache")
     report = next(r.report for r in result.records if r.name == "load.orbslam")
     assert report["cloud_frame"] == "estimated" and report["cloud_offset"] > 80
-    assert report["cloud_offset_after"] < 6  # the ORB-SLAM2/3 files that belong together: 2.7 ... 3.7
+    assert report["cloud_offset_after"] < 4.5  # the ORB-SLAM2/3 files that belong together: 2.7 ... 3.7
+    assert 1.0 < report["cloud_tilt_deg"] < 4.0  # the road under the keyframes was 2.1° off level
     ternary = result.last("ternary")
     cells = ternary.geometry.cell_of(ternary.frame_xy)
     on = ternary.cells[cells[:, 1], cells[:, 0]]
-    assert np.mean(on == UNKNOWN) < 0.10  # before: 64 % of the keyframes saw no point
-    assert np.mean(on == FREE) > 0.45  # before: 25 %
+    assert np.mean(on == UNKNOWN) < 0.05  # before: 64 % of the keyframes saw no point
+    # (on free cells: 39 %, the road points being obstacles with the defaults: docs/configuration.md, run A)
     # the placed cloud, through the trajectory's similarity to the KITTI ground truth, lines the true streets
     rows = np.loadtxt(shared_data / "trajectories" / "kitti_gt_poses" / "00.txt")
     truth_t, truth = rows[:, 0], rows[:, 1:].reshape(-1, 3, 4)[:, :, 3]

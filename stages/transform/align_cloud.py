@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .align_height import _height_offset, _level
 from .frames import up_axis_basis
 
 #: a cloud whose median point lies farther than this many keyframe spacings from every keyframe is not
@@ -126,6 +127,7 @@ def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray
     after = cloud_offset(moved, positions)
     report.update({"cloud_frame": "estimated", "cloud_offset_after": round(after, 3),
                    "cloud_scale": round(fit["scale"], 6), "cloud_yaw_deg": round(fit["yaw_deg"], 2),
+                   "cloud_tilt_deg": round(fit["tilt_deg"], 2),
                    "cloud_shift": [round(float(v), 4) for v in fit["translation"]],
                    "cloud_fit_score": round(fit["coarse_score"], 3), "cloud_fit_runner_up": round(fit["runner_up"], 3)})
     if cloud_frame == "auto":
@@ -160,10 +162,11 @@ def fit_cloud_to_trajectory(points: np.ndarray, positions: np.ndarray, rotations
     -------
     dict
         ``scale``, ``rotation`` (3, 3), ``translation`` (3,): apply as ``s * points @ R.T + t``;
-        ``yaw_deg`` (the turn about ``up``), ``score`` (the normalised cross-correlation of the
-        blurred path and cloud images at the fit, 0 … 1, on the finest cells), ``coarse_score`` (the
-        same on the coarse cells) and ``runner_up`` (the best coarse score of a candidate more than 20°
-        or 20 % of scale away: close to ``coarse_score`` means ambiguous).
+        ``yaw_deg`` (the turn about ``up``), ``tilt_deg`` (the levelling turn, :mod:`.align_height`),
+        ``score`` (the normalised cross-correlation of the blurred path and cloud images at the fit,
+        0 … 1, on the finest cells), ``coarse_score`` (the same on the coarse cells) and ``runner_up``
+        (the best coarse score of a candidate more than 20° or 20 % of scale away: close to
+        ``coarse_score`` means ambiguous).
 
     Examples
     --------
@@ -197,12 +200,16 @@ def fit_cloud_to_trajectory(points: np.ndarray, positions: np.ndarray, rotations
     turn[:2, :2] = _turn(yaw)
     moved = scale * cloud @ turn.T
     moved[:, :2] += offset_xy
+    level, pivot = _level(moved, path, spacing)
+    moved = (moved - pivot) @ level.T + pivot
     height = _height_offset(moved, path, basis, np.asarray(rotations, np.float64), fov_y_deg,
                             10 * spacing if max_range is None else max_range)
-    offset = np.array([*offset_xy, height])
-    rotation = basis.T @ turn @ basis
+    # map frame: q -> level (scale turn q + offset - pivot) + pivot + height z
+    offset = level @ (np.array([*offset_xy, 0.0]) - pivot) + pivot + [0.0, 0.0, height]
+    rotation = basis.T @ level @ turn @ basis
     return {"scale": float(scale), "rotation": rotation, "translation": basis.T @ offset,
             "yaw_deg": float(np.degrees(_wrap(yaw))), "score": float(score),
+            "tilt_deg": float(np.degrees(np.arccos(np.clip(level[2, 2], -1.0, 1.0)))),
             "coarse_score": float(coarse[0][3]), "runner_up": float(max(far)) if far else 0.0}
 
 
@@ -331,46 +338,3 @@ def _binary(xy: np.ndarray, origin: np.ndarray, cell: float, size: int) -> np.nd
     image = np.zeros((size, size), np.float32)
     image[idx[:, 0], idx[:, 1]] = 1.0
     return image
-
-
-def _height_offset(moved: np.ndarray, path: np.ndarray, basis: np.ndarray, rotations: np.ndarray,
-                   fov_y_deg: float, max_range: float) -> float:
-    """The vertical shift (map z) under which the most (keyframe, point) pairs within ``max_range`` in the
-    ground plane have the point inside the keyframe's vertical field of view.
-
-    For each pair the shifts that keep the point in view form an interval (three linear conditions on the
-    shift: in front, below the top edge, above the bottom edge); the answer is the middle of the shifts
-    covered by the most intervals.
-    """
-    from scipy.spatial import cKDTree
-
-    subset = moved[:: max(1, len(moved) // 5_000)]
-    path, rotations = path[:: max(1, len(path) // 500)], rotations[:: max(1, len(path) // 500)]
-    pairs = cKDTree(path[:, :2]).sparse_distance_matrix(cKDTree(subset[:, :2]), max_range, output_type="ndarray")
-    frame, idx = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-    if idx.size == 0:
-        return float(np.median(path[:, 2]) - np.median(moved[:, 2]))
-    rel = subset[idx] - path[frame]
-    forward = (rotations[:, :, 2] @ basis.T)[frame]  # camera z and y axes in map coordinates
-    down = (rotations[:, :, 1] @ basis.T)[frame]
-    tan_y = np.tan(np.radians(fov_y_deg) / 2)
-    z0, y0 = np.einsum("ij,ij->i", rel, forward), np.einsum("ij,ij->i", rel, down)
-    a, b = forward[:, 2], down[:, 2]  # d z / d shift, d y / d shift
-    lo, hi = np.full(len(rel), -np.inf), np.full(len(rel), np.inf)
-    for c, m in ((z0, a), (tan_y * z0 - y0, tan_y * a - b), (tan_y * z0 + y0, tan_y * a + b)):  # c + m dz >= 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            root = -c / m
-        lo = np.where(m > 0, np.maximum(lo, root), lo)
-        hi = np.where(m < 0, np.minimum(hi, root), hi)
-        hi = np.where((m == 0) & (c < 0), -np.inf, hi)
-    ok = lo < hi
-    if not ok.any():
-        return float(np.median(path[:, 2]) - np.median(moved[:, 2]))
-    events = np.concatenate([lo[ok], hi[ok]])
-    steps = np.concatenate([np.ones(ok.sum()), -np.ones(ok.sum())])
-    order = np.lexsort((steps, events))  # at a tie, closings (-1) first
-    cover = np.cumsum(steps[order])
-    best = int(np.argmax(cover))
-    ends = events[order]
-    upper = ends[best + 1] if best + 1 < len(ends) else ends[best]
-    return float((ends[best] + upper) / 2)
