@@ -165,6 +165,9 @@ def read_obj_vertices(path: str | Path) -> np.ndarray:
     [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
     """
     data = read_bytes(path)
+    points = _plain_vertices(data, path)
+    if points is not None:
+        return points
     matches = list(_OBJ_VERTEX.finditer(data))
     if not matches:
         raise InputFileError(path, "no vertices ('v x y z' lines) found")
@@ -192,6 +195,26 @@ def read_obj_vertices(path: str | Path) -> np.ndarray:
     finite = np.isfinite(points).all(axis=1)
     if not finite.all():
         raise InputFileError(path, "non-finite vertex (NaN or inf)", line_of(int(np.flatnonzero(~finite)[0])))
+    return points
+
+
+def _plain_vertices(data: bytes, path: str | Path) -> np.ndarray | None:
+    """The vertices of an OBJ made only of ``v x y z`` lines of plain numbers, each ended by a newline (an
+    ORB-SLAM3 map point dump), in one pass; None for anything else (the general reader decides).
+    """
+    from .orbslam import _PLAIN, parse_plain_table
+
+    if not data.startswith(b"v ") or not data.endswith(b"\n") or data.count(b"\nv ") != data.count(b"\n") - 1:
+        return None
+    payload = data.replace(b"v ", b"  ")
+    if payload.translate(None, _PLAIN):
+        return None
+    values, counts, lines = parse_plain_table(payload, path)
+    if len(counts) != data.count(b"\n") or (counts != 3).any():
+        return None
+    points = values.reshape(-1, 3)
+    if not np.isfinite(points).all():
+        return None
     return points
 
 
