@@ -17,8 +17,9 @@ far more than a core's L2):
   inside the frame's bounding box are scanned, adding one vote per set bit to ``visit`` in memory
   order, and cleared. Hits go through a second bitmap, so a cell any ray of the frame hit gets one
   occupied vote ("occupied wins").
-- **Threads**: frames are split into contiguous chunks, each with its own buffers; the chunks are
-  summed, so the result equals the serial one exactly (integer counts, no races).
+- **Threads**: local counters split the frames into contiguous chunks, each with its own buffers; the
+  chunks are summed, so the result equals the serial one exactly (integer counts, no races). Global
+  counters split the rows into bands of one set of buffers instead (:mod:`stages.grid._counter_bands`).
 
 Ray cells are the source system's Bresenham line (steep lines swapped, drawn from the left end,
 stepping when the slope error reaches one half), in exact integer arithmetic; both ends count as
@@ -277,9 +278,8 @@ def _add_counts(out, visit, over, visit_t, over_t, width, height, carry, t_lo, t
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _add_counts_parallel(out, visit, over, visit_t, over_t, width, height, carry):
-    """:func:`_add_counts` on all the tile rows, one contiguous part per chunk (thread)."""
-    n_parts = visit.shape[0]
+def _add_counts_parallel(out, visit, over, visit_t, over_t, width, height, carry, n_parts):
+    """:func:`_add_counts` on all the tile rows in ``n_parts`` contiguous parts, one per thread."""
     n_tiles = (height + 63) // 64
     for k in numba.prange(n_parts):
         _add_counts(out, visit, over, visit_t, over_t, width, height, carry, k * n_tiles // n_parts,
@@ -327,10 +327,11 @@ class CounterBuffers:
                        self.over, self.visit_t, self.over_t, self.occupied, self.seen, self.seen_touched, self.hit,
                        self.hit_touched)
 
-    def counters(self, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def counters(self, copy: bool = True, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Return (visit, occupied) as (height, width) int32, summed over the chunks.
 
         With ``copy=False`` and one chunk, ``occupied`` is a view of the buffer (for a last call).
+        ``threads`` add the global counters' transposed part back in parallel (at least one per chunk).
         """
         h, w = self.height, self.width
         if self.local:
@@ -341,10 +342,11 @@ class CounterBuffers:
             visit = np.empty((h, w), np.int32)
             args = (visit.reshape(-1), self.visit, self.over, self.visit_t, self.over_t, w, h,
                     bool(self.over.any() or self.over_t.any()))
-            if len(self.visit) == 1:  # as many threads as chunks
+            parts = max(len(self.visit), threads)
+            if parts == 1:
                 _add_counts(*args, 0, (h + 63) // 64)
             else:
-                _add_counts_parallel(*args)
+                _add_counts_parallel(*args, parts)
         if not copy and len(self.occupied) == 1:
             return visit, self.occupied[0].reshape(h, w)
         return visit, self.occupied.sum(axis=0, dtype=np.int32).reshape(h, w)
@@ -365,10 +367,20 @@ class CounterBuffers:
 
 def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, height: int, local: bool,
                          n_chunks: int) -> tuple[np.ndarray, np.ndarray]:
-    """Cast all frames, split into ``n_chunks`` contiguous chunks with their own buffers (one per thread).
+    """Cast all frames on ``n_chunks`` threads (local counters: contiguous chunks of frames with their own
+    buffers, summed; global counters: row bands of one set of buffers, :mod:`stages.grid._counter_bands`).
 
     Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom.
     """
-    buffers = CounterBuffers(width, height, local, chunks=n_chunks)
-    buffers.cast_parallel(origin_cells, indptr, end_cells, end_kind)
-    return buffers.counters(copy=False)
+    if local or n_chunks == 1 or height < 2 * n_chunks:
+        buffers = CounterBuffers(width, height, local, chunks=n_chunks)
+        buffers.cast_parallel(origin_cells, indptr, end_cells, end_kind)
+        return buffers.counters(copy=False)
+    from ._counter_bands import cast_bands
+    from .logodds_state import _row_bands
+
+    buffers = CounterBuffers(width, height, False)
+    bounds = _row_bands(origin_cells, indptr, end_cells, 0, height, n_chunks)
+    cast_bands(origin_cells, indptr, end_cells, end_kind, width, height, bounds, buffers.visit[0], buffers.over[0],
+               buffers.visit_t[0], buffers.over_t[0], buffers.occupied[0])
+    return buffers.counters(copy=False, threads=n_chunks)

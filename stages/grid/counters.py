@@ -56,7 +56,9 @@ def cast_counters(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nd
         Local counters: within one frame a cell gets at most one visit and one occupied vote (occupied
         wins over a ray passing through), so far points cannot clear nearer collinear obstacles.
     threads : int, optional
-        Frames are split into this many contiguous chunks with their own counters, summed at the end.
+        Kernel threads. Global counters: each thread counts the cells of its band of rows in one set of
+        counters; local counters: each thread casts a contiguous chunk of frames into its own counters,
+        summed at the end. Either way the counts are those of one thread, exactly.
 
     Returns
     -------

@@ -1,0 +1,81 @@
+"""Issue 13: global counters on several threads in row bands (one set of counters) count what one thread counts.
+
+The row-band kernel (``stages.grid._counter_bands``) clips every ray to each thread's rows; these tests
+compare it with the serial kernel and with the naive reference of ``tests/test_grid.py`` on rays that
+cross band edges in every direction, sensors outside the grid, single-cell rays and thin grids.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stages.grid import END_VISIT, RAY_HIT, RAY_PASS, cast_counters
+from stages.grid._counter_bands import _band_steps
+from stages.grid.logodds_state import _row_bands
+from tests.test_grid import _kernel_inputs, reference_counters
+
+
+def _random_frames(rng, w, h, n_frames):
+    margin = 4  # some sensors outside the grid
+    origins, rays = [], []
+    for _ in range(n_frames):
+        origins.append((int(rng.integers(-margin, w + margin)), int(rng.integers(-margin, h + margin))))
+        kinds = rng.choice([RAY_HIT, RAY_HIT, RAY_PASS, END_VISIT], int(rng.integers(0, 30)))
+        rays.append([(int(rng.integers(0, w)), int(rng.integers(0, h)), int(kind)) for kind in kinds])
+    return origins, rays
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_row_bands_count_exactly_what_one_thread_counts(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(15):
+        w, h = int(rng.integers(1, 40)), int(rng.integers(1, 40))
+        origins, rays = _random_frames(rng, w, h, int(rng.integers(1, 6)))
+        inputs = _kernel_inputs(origins, rays)
+        ref_visit, ref_occupied = reference_counters(origins, rays, w, h, False)
+        for threads in (2, 3):
+            visit, occupied = cast_counters(*inputs, width=w, height=h, local=False, threads=threads)
+            assert np.array_equal(visit, ref_visit) and np.array_equal(occupied, ref_occupied), (w, h, threads)
+
+
+def test_a_fan_of_long_rays_across_every_band_edge():
+    # one sensor in the middle of a tall grid, rays to every border cell: each crosses several band edges,
+    # shallow and steep, upwards and downwards
+    w, h = 41, 97
+    border = [(x, 0) for x in range(w)] + [(x, h - 1) for x in range(w)] + [(0, y) for y in range(h)]
+    border += [(w - 1, y) for y in range(h)]
+    origins, rays = [(20, 48)], [[(x, y, RAY_HIT) for x, y in border]]
+    ref_visit, ref_occupied = reference_counters(origins, rays, w, h, False)
+    for threads in (2, 4, 7):
+        visit, occupied = cast_counters(*_kernel_inputs(origins, rays), width=w, height=h, local=False,
+                                        threads=threads)
+        assert np.array_equal(visit, ref_visit) and np.array_equal(occupied, ref_occupied)
+
+
+def test_band_steps_are_the_cells_of_the_walk_in_the_band():
+    # the clipped range of a shallow walk is exactly its cells whose row lies in the band
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        d_major = int(rng.integers(1, 60))
+        d_minor = int(rng.integers(0, d_major + 1))
+        ay, ystep = int(rng.integers(-20, 80)), int(rng.choice([-1, 1]))
+        row_lo = int(rng.integers(-10, 70))
+        row_hi = row_lo + int(rng.integers(1, 30))
+        rows = [ay + ystep * ((2 * d_minor * t + d_major) // (2 * d_major)) for t in range(d_major + 1)]
+        inside = [t for t, y in enumerate(rows) if row_lo <= y < row_hi]
+        t_lo, t_hi = _band_steps(ay, ystep, True, d_major, d_minor, row_lo, row_hi)
+        assert list(range(t_lo, t_hi + 1)) == inside
+
+
+def test_bands_split_the_rows_and_the_counts_carry_past_65535():
+    # the bands tile the rows; 70,000 steep rays through the band edge carry into the overflow exactly
+    n = 70_000
+    origins = np.array([[1, 0]])
+    ends = np.tile([[2, 9]], (n, 1))
+    bounds = _row_bands(origins, np.array([0, n]), ends, 0, 10, 2)
+    assert bounds[0] == 0 and bounds[-1] == 10 and len(bounds) == 3 and 0 < bounds[1] < 10
+    visit, occupied = cast_counters(origins, np.array([0, n]), ends, np.zeros(n, np.uint8), width=3, height=10,
+                                    local=False, threads=2)
+    one, _ = reference_counters([(1, 0)], [[(2, 9, RAY_HIT)]], 3, 10, False)
+    assert np.array_equal(visit, one * n) and occupied[9, 2] == n and occupied.sum() == n
