@@ -9,12 +9,31 @@ direct tests, so that the mutation run (docs/mutation.md) stays short.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
 from stages.io.map_pixels import map_server_occupancy
-from stages.io.map_thresholds import MAX_FREE_VALUE, scale_greys
-from stages.io.map_writer import _free_values, map_server_image, pgm_bytes, write_map_npz, write_pgm
+from stages.io.map_thresholds import (
+    MAX_FREE_VALUE,
+    SCALE_DEFAULTS,
+    TRINARY_DEFAULTS,
+    check_scale_thresholds,
+    check_trinary_thresholds,
+    saver_thresholds,
+    scale_greys,
+)
+from stages.io.map_writer import (
+    _free_values,
+    map_server_image,
+    map_server_yaml,
+    pgm_bytes,
+    write_map_npz,
+    write_map_server,
+    write_pgm,
+    yaml_string,
+)
 from stages.model import FREE, OCCUPIED, UNKNOWN, CounterGrid, GridGeometry, TernaryGrid
 
 
@@ -25,7 +44,10 @@ def _loaded(free: float, occupied: float, negate: bool, nav2: str) -> list[int]:
 
 
 @pytest.mark.parametrize("negate", [False, True])
-@pytest.mark.parametrize(("free", "occupied"), [(0.25, 0.65), (0.1, 0.9), (0.45, 0.5)])
+# the last two rows are thresholds on a grey's own occupancy (k / 255), where jazzy's float32 and humble's float64
+# disagree on up to 79 greys: there the humble term of the rule decides
+@pytest.mark.parametrize(("free", "occupied"), [(0.25, 0.65), (0.1, 0.9), (0.45, 0.5), (4 / 255, 204 / 255),
+                                                (50 / 255, 130 / 255)])
 def test_scale_greys_follow_the_documented_rule(free: float, occupied: float, negate: bool) -> None:
     jazzy, humble = _loaded(free, occupied, negate, "jazzy"), _loaded(free, occupied, negate, "humble")
     occupied_grey, free_greys = scale_greys(free, occupied, negate)
@@ -107,3 +129,135 @@ def test_write_map_npz_names_every_array(tmp_path) -> None:
     with np.load(write_map_npz(tmp_path / "c.npz", ternary, counters)) as npz:
         assert sorted(npz.files) == ["frame_xy", "occupied", "origin", "p_free", "resolution", "ternary", "visit"]
         assert npz["visit"].tolist() == [[3, 4]] and npz["occupied"].tolist() == [[0, 4]]
+
+
+# -- thresholds ------------------------------------------------------------------------------------------
+_SAFE = ("keep 0.004 <= free_thresh <= 0.196 < occupied_thresh <= 0.999 (strictly inside 1/255, 50/255 and 1, "
+         "the occupancies of the greys 254, 205 and 0)")
+
+
+@pytest.mark.parametrize(("mode", "given", "used"), [
+    # rule (saver_thresholds): a threshold of 0 is Nav2's saver default, each on its own; others are kept
+    ("trinary", (0.0, 0.0), TRINARY_DEFAULTS), ("scale", (0.0, 0.0), SCALE_DEFAULTS),
+    ("raw", (0.0, 0.0), SCALE_DEFAULTS),
+    ("trinary", (0.1, 0.0), (0.1, 0.65)), ("trinary", (0.0, 0.7), (0.196, 0.7)), ("scale", (0.0, 0.7), (0.25, 0.7)),
+    ("scale", (0.3, 0.9), (0.3, 0.9))])
+def test_saver_thresholds(mode: str, given: tuple, used: tuple) -> None:
+    assert saver_thresholds(mode, *given) == used
+    assert TRINARY_DEFAULTS == (0.196, 0.65) and SCALE_DEFAULTS == (0.25, 0.65)
+
+
+@pytest.mark.parametrize(("free", "occupied", "ok"), [
+    # rule: 0 <= free_thresh < occupied_thresh <= 1, both ends allowed
+    (0.0, 1.0, True), (0.0, 0.5, True), (0.5, 1.0, True), (0.5, 0.5, False), (0.6, 0.5, False), (-0.25, 0.5, False),
+    (0.25, 1.25, False)])
+def test_scale_thresholds_order(free: float, occupied: float, ok: bool) -> None:
+    if ok:
+        check_scale_thresholds(free, occupied)
+        return
+    with pytest.raises(ValueError, match=rf"^need 0 <= free_thresh < occupied_thresh <= 1 on occupancy "
+                                         rf"\(got free_thresh={free}, occupied_thresh={occupied}\)$"):
+        check_scale_thresholds(free, occupied)
+
+
+@pytest.mark.parametrize(("free", "occupied", "message"), [
+    # rule: each of the greys 254 (occupancy 1/255), 205 (50/255) and 0 (1) loads back as itself in both
+    # Nav2 versions (jazzy: free <=, occupied >=, float32; humble: free <, occupied >, float64)
+    (0.004, 0.65, None), (0.196, 0.999, None), (0.1, 0.5, None),
+    (0.0039, 0.65, "'free_thresh' 0.0039 is unsafe: the free grey 254 would load as unknown in Nav2 jazzy"),
+    (0.001, 0.003, "'free_thresh' 0.001 is unsafe: the free grey 254 would load as occupied in Nav2 jazzy"),
+    (0.25, 0.65, "'free_thresh' 0.25 is unsafe: the unknown grey 205 would load as free in Nav2 jazzy"),
+    (0.1, 0.19, "'occupied_thresh' 0.19 is unsafe: the unknown grey 205 would load as occupied in Nav2 jazzy"),
+    (0.196, 1.0, "'occupied_thresh' 1.0 is unsafe: the occupied grey 0 would load as unknown in Nav2 humble"),
+    (0.5, 0.5, "need 0 <= free_thresh < occupied_thresh <= 1")])
+def test_trinary_thresholds(free: float, occupied: float, message: str | None) -> None:
+    if message is None:
+        check_trinary_thresholds(free, occupied)
+        return
+    end = re.escape(f"; {_SAFE}") if "unsafe" in message else r" on occupancy \(got .*\)"
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}{end}$"):
+        check_trinary_thresholds(free, occupied)
+
+
+# -- images, PGM, YAML ------------------------------------------------------------------------------------
+
+
+def _ternary() -> TernaryGrid:
+    cells = np.array([[FREE, UNKNOWN], [OCCUPIED, FREE]], np.int8)
+    return TernaryGrid(GridGeometry(0.5, -1.0, 0.05, 2, 2), cells, np.array([[1.0, np.nan], [0.0, 0.75]], np.float32))
+
+
+def test_map_server_image_modes() -> None:
+    t = _ternary()
+    # row 0 = top (the map's last row); trinary greys 254 / 205 / 0, negated 1 / 50 / 255; raw: the value, unknown 255
+    assert map_server_image(t).tolist() == [[0, 254], [254, 205]]
+    assert map_server_image(t, negate=True).tolist() == [[255, 1], [1, 50]]
+    assert map_server_image(t, mode="raw").tolist() == [[100, 25], [0, 255]]
+    # scale: the default thresholds are 0.25 / 0.65
+    assert map_server_image(t, mode="scale").tolist() == \
+        map_server_image(t, mode="scale", free_thresh=0.25, occupied_thresh=0.65).tolist()
+    with pytest.raises(ValueError, match=r"^unknown map_server mode 'tri' \(expected 'trinary', 'scale' or 'raw'\)$"):
+        map_server_image(t, mode="tri")
+
+
+@pytest.mark.parametrize("image", [np.zeros((2, 2), np.int16), np.zeros((2, 2, 1), np.uint8), np.zeros(2, np.uint8)])
+def test_pgm_needs_a_2d_uint8_image(image: np.ndarray) -> None:
+    with pytest.raises(ValueError, match=r"^PGM needs a 2-D uint8 image$"):
+        pgm_bytes(image)
+
+
+@pytest.mark.parametrize(("text", "scalar"), [
+    # rule: plain when safe (letters, digits, _ . + -, not a YAML 1.1 number / bool / null), else double-quoted
+    # with \" \\ escaped, printable ASCII (0x20..0x7e) as it is, others as \uXXXX (BMP) or \UXXXXXXXX
+    ("map.pgm", "map.pgm"), ("a_b-c+1.png", "a_b-c+1.png"), ("1.5", '"1.5"'), ("yes", '"yes"'), ("null", '"null"'),
+    ("~", '"~"'), ("-a", '"-a"'), ("", '""'), ("a b", '"a b"'), ('X "q" \\', '"X \\"q\\" \\\\"'), ("\x7f", '"\\u007f"'),
+    ("\x1f", '"\\u001f"'), ("~\x7e", '"~~"'), ("é.pgm", '"\\u00e9.pgm"'), ("\uffff", '"\\uffff"'),
+    ("\U00010000", '"\\U00010000"'), ("\U0001f600", '"\\U0001f600"')])
+def test_yaml_string(text: str, scalar: str) -> None:
+    import yaml
+
+    assert yaml_string(text) == scalar
+    assert yaml.safe_load(f"image: {scalar}") == {"image": text}
+
+
+def test_map_server_yaml_defaults_and_every_key() -> None:
+    g = GridGeometry(-1.5, -0.0, 0.05, 10, 10)
+    assert map_server_yaml("m.pgm", g) == ("image: m.pgm\nmode: trinary\nresolution: 0.05\norigin: [-1.5, 0.0, 0.0]\n"
+                                           "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    text = map_server_yaml("a b.png", g, mode="scale", negate=True, occupied_thresh=0.7, free_thresh=0.0,
+                           yaw=0.25, comment="one\ntwo")
+    assert text == ('# one\n# two\nimage: "a b.png"\nmode: scale\nresolution: 0.05\norigin: [-1.5, 0.0, 0.25]\n'
+                    "negate: 1\noccupied_thresh: 0.7\nfree_thresh: 0.0\n")
+
+
+def test_write_map_server_files_names_and_comments(tmp_path) -> None:
+    t = _ternary()
+    yaml_path, image_path = write_map_server(t, tmp_path / "new" / "map")
+    assert (yaml_path, image_path) == (tmp_path / "new" / "map.yaml", tmp_path / "new" / "map.pgm")
+    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["map.pgm", "map.yaml"]
+    assert not yaml_path.read_text().startswith("#")  # no comment by default
+    assert image_path.read_bytes() == pgm_bytes(map_server_image(t), "cloudgrid map_server export")
+    # .yml is kept; the comments go where they are asked to; 0 thresholds are the saver's, others kept
+    yaml_path, image_path = write_map_server(t, tmp_path / "m.yml", comment="c", pgm_comment="", free_thresh=0.0,
+                                             occupied_thresh=0.7)
+    assert (yaml_path.name, image_path.name) == ("m.yml", "m.pgm")
+    assert image_path.read_bytes() == pgm_bytes(map_server_image(t))
+    assert yaml_path.read_text() == map_server_yaml("m.pgm", t.geometry, comment="c", free_thresh=0.196,
+                                                    occupied_thresh=0.7)
+    yaml_path, image_path = write_map_server(t, tmp_path / "s.yaml", mode="scale", pgm_comment="x")
+    assert image_path.name == "s.png" and image_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "free_thresh: 0.196" in yaml_path.read_text() and "mode: scale" in yaml_path.read_text()
+
+
+def test_write_map_server_refusals(tmp_path) -> None:
+    t = _ternary()
+    with pytest.raises(ValueError, match=r"^unknown map_server mode 'tri' \(expected 'trinary', 'scale' or 'raw'\)$"):
+        write_map_server(t, tmp_path / "m", mode="tri")
+    empty = TernaryGrid(GridGeometry(0, 0, 1, 0, 3), np.zeros((3, 0), np.int8), np.zeros((3, 0), np.float32))
+    with pytest.raises(ValueError, match=r"^cannot write an empty map \(0 x 3 cells\): Nav2 cannot load it$"):
+        write_map_server(empty, tmp_path / "m")
+    with pytest.raises(ValueError, match="unknown grey 205 would load as free"):
+        write_map_server(t, tmp_path / "m", free_thresh=0.25)
+    with pytest.raises(ValueError, match=r"^need 0 <= free_thresh"):
+        write_map_server(t, tmp_path / "m", mode="scale", free_thresh=0.7, occupied_thresh=0.6)
+    assert list(tmp_path.iterdir()) == []
