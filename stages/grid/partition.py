@@ -138,6 +138,20 @@ def count_partitioned(cloud: PointMap, geometry: GridGeometry, *, chunks: int, e
     report : dict
         ``rays``, ``skipped_outside`` and ``grid`` as :func:`~stages.grid.count_observations`, and the
         number of ``partitions`` used.
+
+    Examples
+    --------
+    Three frames at the origin, looking at points in cells 1 and 2 (frame 0 sees both), in two chunks on
+    two threads:
+
+    >>> from concurrent.futures import ThreadPoolExecutor
+    >>> cloud = PointMap(np.arange(3.0), np.zeros((3, 3)), np.repeat(np.eye(3)[None], 3, 0),
+    ...                  np.array([[1.0, 0, 0], [2.0, 0, 0]]), np.zeros(2, np.uint8), np.array([0, 0, 1, 2], np.int32),
+    ...                  np.array([0, 1, 1, 1], np.int32))
+    >>> with ThreadPoolExecutor(2) as pool:
+    ...     counters, report = count_partitioned(cloud, GridGeometry(0.0, 0.0, 1.0, 3, 1), chunks=2, executor=pool)
+    >>> counters.visit.tolist(), counters.occupied.tolist(), report["rays"], report["partitions"]
+    ([[3, 3, 3]], [[0, 1, 3]], 4, 2)
     """
     bounds = frame_chunks(cloud, chunks)
     kwargs = {"threads": 1, **count_kwargs}
@@ -174,6 +188,16 @@ def partition_executor(kind: str, workers: int) -> Iterator[object | None]:
     Yields
     ------
     executor or None
+
+    Examples
+    --------
+    >>> with partition_executor("local", 2) as executor:
+    ...     print(executor)  # count_partitioned then starts its own process pool
+    None
+    >>> with partition_executor("ssh", 2):
+    ...     pass
+    Traceback (most recent call last):
+    ValueError: partition executor must be 'local' or 'dask', got 'ssh'
     """
     if kind == "local":
         yield None
@@ -246,6 +270,21 @@ def map_logodds_tiled(source: LaserScans | PointMap, geometry: GridGeometry, *, 
         Cells some frame updated.
     report : dict
         ``tiles`` used, ``occupied_updates``, ``free_updates``, ``known_cells`` and ``grid``.
+
+    Examples
+    --------
+    Three frames, one per row, each with a return three cells to its right, in two row tiles on two
+    threads (α = 0: the end cell occupied, the cells before it free):
+
+    >>> from concurrent.futures import ThreadPoolExecutor
+    >>> rows = np.array([[0.5, 0.5, 0.0], [0.5, 1.5, 0.0], [0.5, 2.5, 0.0]])
+    >>> cloud = PointMap(np.arange(3.0), rows, np.repeat(np.eye(3)[None], 3, 0), rows + [3.0, 0.0, 0.0],
+    ...                  np.zeros(3, np.uint8), np.arange(3, dtype=np.int32), np.arange(3, dtype=np.int32))
+    >>> with ThreadPoolExecutor(2) as pool:
+    ...     logodds, observed, report = map_logodds_tiled(cloud, GridGeometry(0.0, 0.0, 1.0, 4, 3), tiles=2,
+    ...                                                   executor=pool, alpha=0.0)
+    >>> logodds.tolist(), int(observed.sum()), report["tiles"], report["free_updates"]
+    ([[-1.0, -1.0, -1.0, 1.0], [-1.0, -1.0, -1.0, 1.0], [-1.0, -1.0, -1.0, 1.0]], 12, 2, 9)
     """
     if tiles < 1:
         raise ValueError(f"tiles must be at least 1, got {tiles}")
