@@ -278,3 +278,29 @@ def test_a_failed_store_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Monke
     with pytest.raises(OSError, match="disk full"):
         Cache(tmp_path).store("s", KEY, {"v": np.arange(3)}, {})
     assert list((tmp_path / "s").iterdir()) == []
+
+
+def test_a_failed_store_keeps_the_entry_it_would_replace(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the root may be a str; an entry rewritten under the same key is replaced only once the new one is written
+    import pipeline.cache
+
+    cache = Cache(str(tmp_path))
+    cache.store("s", KEY, {"v": np.arange(3)}, {})
+    monkeypatch.setattr(pipeline.cache.np, "savez", lambda fh, **arrays: (_ for _ in ()).throw(OSError("disk full")))
+    with pytest.raises(OSError, match="disk full"):
+        cache.store("s", KEY, {"v": np.arange(5)}, {})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert cache.load("s", KEY)["v"].tolist() == [0, 1, 2]
+
+
+def test_only_classes_of_stages_model_are_rebuilt(tmp_path: Path) -> None:
+    cache = Cache(tmp_path)
+    cache.store("s", KEY, {"g": _grid().geometry}, {})
+    js = tmp_path / "s" / f"{KEY}.json"
+    sidecar = json.loads(js.read_text())
+    assert sidecar["meta"]["g"] == {"__class__": "stages.model.GridGeometry"}
+    sidecar["meta"]["g"] = {"__class__": "stages.model_x.GridGeometry"}
+    js.write_text(json.dumps(sidecar))
+    with pytest.warns(UserWarning, match=r"\(refusing to rebuild class stages\.model_x\.GridGeometry\); recomputing$"):
+        assert cache.load("s", KEY) is None
