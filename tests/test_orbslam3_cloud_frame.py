@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from stages.io.orbslam import load_trajectory_and_cloud
-from stages.transform.align_cloud import OFFSET_LIMIT, cloud_offset, fit_cloud_to_trajectory, place_cloud
+from stages.transform.align_cloud import (
+    OFFSET_LIMIT,
+    VIEW_LIMIT,
+    cloud_in_view,
+    cloud_offset,
+    fit_cloud_to_trajectory,
+    place_cloud,
+)
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 TURN_Y = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # +90° about y
@@ -36,13 +43,22 @@ def _still(n: int) -> np.ndarray:
     return np.tile(np.eye(3), (n, 1, 1))
 
 
+def _heading(positions: np.ndarray) -> np.ndarray:
+    """Camera→world rotations looking along the path (camera z), y down (world +y), x = y × z."""
+    forward = np.gradient(positions, axis=0)
+    forward /= np.linalg.norm(forward, axis=1, keepdims=True)
+    down = np.tile([0.0, 1.0, 0.0], (len(positions), 1))
+    return np.stack([np.cross(down, forward), down, forward], axis=2)
+
+
 def test_a_cloud_turned_scaled_and_shifted_is_detected_and_put_back():
     positions, cloud = _streets()
     moved = 2.5 * cloud @ TURN_Y.T + [30.0, 0.0, -12.0]  # another run's frame: turned, 2.5 x larger, elsewhere
     assert cloud_offset(cloud, positions) < 5 < OFFSET_LIMIT < cloud_offset(moved, positions)
     with pytest.warns(UserWarning, match="cloud_frame"):
-        placed, report = place_cloud(moved, positions, _still(len(positions)), up="-y", cloud_frame="auto")
+        placed, report = place_cloud(moved, positions, _heading(positions), up="-y", cloud_frame="auto")
     assert report["cloud_frame"] == "estimated" and report["cloud_offset"] > OFFSET_LIMIT
+    assert report["cloud_in_view"] < VIEW_LIMIT < cloud_in_view(cloud, positions, _heading(positions))
     assert report["cloud_offset_after"] < 5
     assert report["cloud_scale"] == pytest.approx(1 / 2.5, rel=0.03)
     assert abs(abs(report["cloud_yaw_deg"]) - 90) < 2
@@ -63,8 +79,7 @@ def test_a_tilted_cloud_is_levelled_on_the_road_under_the_keyframes():
     cloud = np.concatenate([walls, road])
     tilt = Rotation.from_euler("x", 3.0, degrees=True).as_matrix()
     moved = 2.0 * cloud @ (tilt @ TURN_Y).T + [40.0, 1.0, 10.0]
-    with pytest.warns(UserWarning, match="cloud_frame"):
-        placed, report = place_cloud(moved, positions, _still(len(positions)), up="-y", cloud_frame="auto")
+    placed, report = place_cloud(moved, positions, _heading(positions), up="-y", cloud_frame="estimate")
     assert report["cloud_tilt_deg"] == pytest.approx(3.0, abs=0.5)
     drop = placed[len(walls):, 1] - positions[np.repeat(np.arange(len(positions)), 12), 1]
     assert np.std(drop) < 0.05  # tilted by 3° over a 20-unit extent it would spread by about ±0.5
@@ -74,9 +89,23 @@ def test_a_cloud_in_its_trajectory_frame_is_left_alone():
     positions, cloud = _streets(1)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        placed, report = place_cloud(cloud, positions, _still(len(positions)), up="-y", cloud_frame="auto")
+        placed, report = place_cloud(cloud, positions, _heading(positions), up="-y", cloud_frame="auto")
     assert np.array_equal(placed, cloud)
     assert report["cloud_frame"] == "trajectory" and report["cloud_offset"] < 5
+
+
+def test_a_far_cloud_the_cameras_look_at_is_left_alone():
+    """Far from every keyframe (like the TUM fr3 dump: 37 spacings) but in front of them: in its frame."""
+    positions = np.c_[np.arange(20) * 0.25, np.zeros(20), np.zeros(20)]
+    rotations = _heading(positions)
+    rng = np.random.default_rng(5)
+    cloud = np.c_[rng.uniform(15, 20, 500), rng.uniform(-2, 2, 500), rng.uniform(-4, 4, 500)]
+    assert cloud_offset(cloud, positions) > OFFSET_LIMIT
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        placed, report = place_cloud(cloud, positions, rotations, up="-y", cloud_frame="auto")
+    assert np.array_equal(placed, cloud) and report["cloud_frame"] == "trajectory"
+    assert report["cloud_in_view"] > 0.9
 
 
 def test_cloud_frame_trajectory_never_moves_the_cloud_and_estimate_always_fits():
@@ -100,16 +129,38 @@ def test_the_loader_sees_the_points_once_the_cloud_is_placed(tmp_path):
     positions, cloud = _streets(3)
     moved = 0.4 * cloud @ TURN_Y.T + [-30.0, 0.0, 50.0]
     traj = tmp_path / "traj.txt"
-    traj.write_text("".join(f"{k * 0.1:.1f} {x} {y} {z} 0 0 0 1\n" for k, (x, y, z) in enumerate(positions)))
+    from scipy.spatial.transform import Rotation
+
+    quats = Rotation.from_matrix(_heading(positions)).as_quat()  # x y z w, as TUM
+    traj.write_text("".join(f"{k * 0.1:.1f} {x} {y} {z} {' '.join(map(str, q))}\n"
+                            for k, ((x, y, z), q) in enumerate(zip(positions, quats, strict=True))))
     obj = tmp_path / "map.obj"
     obj.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in moved))
     _, trusted = load_trajectory_and_cloud(traj, obj, max_range=2.5)
-    with pytest.warns(UserWarning, match="not in its trajectory's frame"):
-        placed_map, placed = load_trajectory_and_cloud(traj, obj, max_range=2.5, cloud_frame="auto")
+    placed_map, placed = load_trajectory_and_cloud(traj, obj, max_range=2.5, cloud_frame="estimate")
     assert "cloud_frame" not in trusted and placed["cloud_frame"] == "estimated"
     assert trusted["unobserved_points"] > 0.8 * len(cloud)
-    assert placed["unobserved_points"] < 0.3 * len(cloud)  # (the cameras all look along +z)
+    assert placed["unobserved_points"] < 0.3 * len(cloud)
     assert np.median(np.linalg.norm((placed_map.points - cloud)[:, [0, 2]], axis=1)) < 0.35
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("folder,trajectory,points", [
+    ("orbslam2_seed/tum_fr3", "tum_key_frame_trajectory.txt", "tum_map_pts_and_keyframes.txt"),
+    ("orbslam2_euroc_v101", "FrameTrajectory_TUM_Format.txt", "MapPoints.txt"),  # every frame: a tiny spacing
+])
+def test_auto_leaves_the_shared_clouds_that_belong_to_their_trajectory(shared_data, folder, trajectory, points):
+    """Both lie over 20 spacings from their keyframes, but in front of them: left in their frame."""
+    from stages.io.trajectory import read_trajectory
+
+    _, positions, rotations = read_trajectory(shared_data / folder / trajectory)
+    rows = (shared_data / folder / points).read_text().splitlines()
+    cloud = np.array([row.split()[:3] for row in rows if row.strip()], dtype=float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        placed, report = place_cloud(cloud, positions, rotations, up="-y", cloud_frame="auto")
+    assert report["cloud_offset"] > OFFSET_LIMIT and report["cloud_in_view"] > VIEW_LIMIT
+    assert report["cloud_frame"] == "trajectory" and np.array_equal(placed, cloud)
 
 
 @pytest.mark.realdata

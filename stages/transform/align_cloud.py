@@ -22,9 +22,13 @@ import numpy as np
 from .align_height import _height_offset, _level
 from .frames import up_axis_basis
 
-#: a cloud whose median point lies farther than this many keyframe spacings from every keyframe is not
-#: in the trajectory's frame (the shared runs whose files belong together: 2.7 … 3.7; run A: 82)
+#: a cloud whose median point lies farther than this many keyframe spacings from every keyframe may not
+#: be in the trajectory's frame (the shared runs whose files belong together: 2.7 … 9.0 with their keyframes,
+#: but 37 for the TUM fr3 dump and EuRoC's cloud with its every-frame trajectory; run A: 82) ...
 OFFSET_LIMIT = 20.0
+#: ... and is not when also fewer than this fraction of its points lie in the field of view of one of their
+#: ten nearest keyframes (the shared pairs that belong together: 0.29 … 1.00; run A: 0.07)
+VIEW_LIMIT = 0.2
 
 
 def keyframe_spacing(positions: np.ndarray) -> float:
@@ -72,6 +76,49 @@ def cloud_offset(points: np.ndarray, positions: np.ndarray, *, sample: int = 20_
     return float(np.median(distance) / spacing)
 
 
+def cloud_in_view(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray, *, fov_x_deg: float = 90.0,
+                  fov_y_deg: float = 70.0, neighbours: int = 10, sample: int = 20_000) -> float:
+    """The fraction of the cloud's points inside the field of view of at least one of their nearest keyframes.
+
+    Parameters
+    ----------
+    points : (P, 3) float
+        The cloud.
+    positions, rotations : (F, 3), (F, 3, 3) float
+        Keyframe centres and camera→world rotations (cameras look along +z, y down).
+    fov_x_deg, fov_y_deg : float
+        Full fields of view (no range limit).
+    neighbours : int
+        How many nearest keyframes of each point are asked.
+    sample : int
+        At most this many points are measured (an even stride).
+
+    Returns
+    -------
+    float
+        0 … 1.
+
+    Examples
+    --------
+    >>> cams = np.c_[np.arange(5.0), np.zeros(5), np.zeros(5)]
+    >>> ahead = cams + [0, 0, 2.0]   # in front of the cameras (they look along +z)
+    >>> still = np.tile(np.eye(3), (5, 1, 1))
+    >>> cloud_in_view(ahead, cams, still), cloud_in_view(cams - [0, 0, 2.0], cams, still)
+    (1.0, 0.0)
+    """
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, np.float64)[:: max(1, len(points) // sample)]
+    positions, rotations = np.asarray(positions, np.float64), np.asarray(rotations, np.float64)
+    _, near = cKDTree(positions).query(points, k=min(neighbours, len(positions)))
+    near = near.reshape(len(points), -1)
+    cam = np.einsum("nkji,nkj->nki", rotations[near], points[:, None, :] - positions[near])  # R^T (p - c)
+    z = cam[..., 2]
+    seen = ((z > 0) & (np.abs(cam[..., 0]) <= np.tan(np.radians(fov_x_deg) / 2) * z)
+            & (np.abs(cam[..., 1]) <= np.tan(np.radians(fov_y_deg) / 2) * z))
+    return float(seen.any(axis=1).mean())
+
+
 def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray, *, up: str,
                 cloud_frame: str = "trajectory", fov_y_deg: float = 70.0) -> tuple[np.ndarray, dict]:
     """Put a cloud into its trajectory's frame: trust it, or estimate the similarity when it is detectably off.
@@ -86,8 +133,9 @@ def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray
         The trajectory world's up axis.
     cloud_frame : {"trajectory", "auto", "estimate"}
         ``trajectory``: the cloud is in the trajectory's frame (nothing changes); ``auto``: so is it, unless
-        its :func:`cloud_offset` exceeds :data:`OFFSET_LIMIT`, in which case the similarity is estimated
-        (:func:`fit_cloud_to_trajectory`) and applied, with a warning; ``estimate``: always estimated.
+        its :func:`cloud_offset` exceeds :data:`OFFSET_LIMIT` and :func:`cloud_in_view` is under
+        :data:`VIEW_LIMIT`, in which case the similarity is estimated (:func:`fit_cloud_to_trajectory`) and
+        applied, with a warning; ``estimate``: always estimated.
     fov_y_deg : float
         Vertical field of view (the fit's height offset).
 
@@ -97,8 +145,9 @@ def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray
         The cloud in the trajectory's frame and units.
     report : dict
         ``cloud_offset`` (in keyframe spacings, before) and ``cloud_frame`` (``trajectory`` or
-        ``estimated``); when estimated also ``cloud_offset_after``, ``cloud_scale``, ``cloud_yaw_deg``,
-        ``cloud_shift`` and ``cloud_fit_score`` / ``cloud_fit_runner_up``.
+        ``estimated``); ``cloud_in_view`` when the offset was over the limit; when estimated also
+        ``cloud_offset_after``, ``cloud_scale``, ``cloud_yaw_deg``, ``cloud_tilt_deg``, ``cloud_shift``
+        and ``cloud_fit_score`` / ``cloud_fit_runner_up``.
 
     Warns
     -----
@@ -121,6 +170,10 @@ def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray
     offset = cloud_offset(points, positions)
     report = {"cloud_offset": round(offset, 3), "cloud_frame": "trajectory"}
     if cloud_frame == "trajectory" or (cloud_frame == "auto" and not offset > OFFSET_LIMIT):
+        return points, report
+    in_view = cloud_in_view(points, positions, rotations)
+    report["cloud_in_view"] = round(in_view, 3)
+    if cloud_frame == "auto" and in_view >= VIEW_LIMIT:
         return points, report
     fit = fit_cloud_to_trajectory(points, positions, rotations, up=up, fov_y_deg=fov_y_deg)
     moved = fit["scale"] * points @ fit["rotation"].T + fit["translation"]

@@ -44,9 +44,10 @@ class OrbslamParams(StageParams):
                            "units: m or a 'scale')")
     cloud_frame: Literal["auto", "trajectory", "estimate"] = param(
         "auto", description="cloud only: 'trajectory' trusts that the cloud is in the trajectory's frame; 'auto' "
-                            "checks it (median point-to-nearest-keyframe distance over 20 keyframe spacings: "
-                            "not) and then estimates the similarity that puts the path into the cloud's "
-                            "streets, with a warning; 'estimate' always estimates it")
+                            "checks it (not: the median point over 20 keyframe spacings from every keyframe and "
+                            "under 20 % of the points in view of their nearest keyframes) and then estimates the "
+                            "similarity that puts the path into the cloud's streets, with a warning; 'estimate' "
+                            "always estimates it")
     fov_x_deg: float = param(90.0, unit="deg", gt=0, lt=180, description="horizontal field of view (cloud only)")
     fov_y_deg: float = param(70.0, unit="deg", gt=0, lt=180, description="vertical field of view (cloud only)")
     min_range: float = param(0.1, unit="units", ge=0, description="nearest visible distance (cloud only)")
