@@ -1,15 +1,29 @@
-"""OctoMap projected map against cloudgrid's log-odds map, footprint and band free space, on the same frames.
+"""OctoMap's projected map against cloudgrid's depth maps, on the same frames, in one invocation.
 
-    python bench/octomap_vs_band.py [--pixel-stride 4] [--resolution 0.05]
+    python bench/octomap_vs_band.py [--pixel-stride 4] [--pixel-reduce median] [--resolution 0.05] [--no-octomap]
+                                    [--json FILE]
 
 The embedded demo's synthetic building (``load.synthetic``, seed 0, 90 Kinect-like depth frames, band
-0.10 … 0.60 m): every frame's depth pixels (every ``--pixel-stride``-th) are lifted to map points. OctoMap
-(pyoctomap, optional: ``pip install pyoctomap``) inserts each frame with ``insertPointCloud(points,
-sensor_origin)`` and is projected as octomap_server does: a cell is occupied if an occupied leaf lies in the
-band above it, free if only free leaves do, else unknown. cloudgrid classifies the same points by the band
-and runs ``grid.logodds`` (footprint, then ``free_space: band``). Every map is scored against the exact truth
-with ``eval.compare`` (``stages.eval.compare_maps``); times are wall seconds of the map building alone, in this
-one process, and the ratio is OctoMap / cloudgrid.
+0.10 … 0.60 m; :mod:`synthetic_depth`): every frame's depth pixels are lifted to map points, one per block of
+``--pixel-stride`` × ``--pixel-stride`` pixels at its median depth (``--pixel-reduce median``, as the demo's
+``transform.depth_to_cloud``) or every ``--pixel-stride``-th pixel (``sample``). Both maps get the same points.
+
+- **OctoMap** (pyoctomap, optional: ``pip install pyoctomap``; 0.05 m, the default sensor model: hit 0.7,
+  miss 0.4, clamping 0.12 / 0.97, as octomap_server) inserts each frame with ``insertPointCloud(points,
+  sensor_origin)`` and is projected as ``octomap_server`` does (``OctomapServer::publishAll`` /
+  ``update2DMap``): every leaf whose z extent overlaps the band (``z + size/2 > min_z`` and ``z - size/2 <
+  max_z``) covers **every 2D cell under it, at the leaf's size**; an occupied leaf makes those cells
+  occupied, a free one makes them free if they are still unknown (occupied always overrides).
+- **cloudgrid**: the same points classified by the band and mapped by ``grid.logodds`` (3D points:
+  footprint, band, column and its variants, ``VARIANTS``), cut by ``post.threshold`` (the band-scan demo's
+  0.75 / 0.25, or OctoMap's 0.5); and the demo's depth branch as it was (the depth frames →
+  ``transform.depth_to_scan`` band scan → ``grid.logodds`` on the scans, 0.75 / 0.25).
+
+Every map is scored with ``eval.compare`` (``stages.eval.compare_maps``) against the exact truth (observed
+area), solid and observable (``reference_obstacles: surfaces``). Times are wall seconds of the map building
+alone (cloudgrid: the stages, after one warm-up run; OctoMap: the insertion, and the projection separately),
+wall and CPU (``time.process_time``, all threads of this process), in this one process; ``speedup_*`` is
+OctoMap's insertion + projection over the cloudgrid map's time, wall and CPU.
 """
 
 from __future__ import annotations
@@ -19,93 +33,132 @@ import json
 import time
 
 import numpy as np
+from synthetic_depth import BAND, BAND_PARAMS, GRID, depth_cloud, run_stage, scene, score
 
-KEYS = ("completeness", "accuracy", "precision", "recall", "f1", "f1_within", "false_free")
-
-
-def run_stage(name: str, inputs: dict, **params):
-    from pipeline.registry import get_stage, load_builtin_stages
-
-    load_builtin_stages()
-    spec = get_stage(name)
-    return spec.run(inputs, spec.params(**params))
-
-
-def depth_points(depth, stride: int):
-    """Map points and their frame of every frame's depth pixels."""
-    from stages.transform.depth import camera_pose, depth_to_points
-
-    pts, frames = [], []
-    for f in range(depth.n_frames):
-        p, _, _ = depth_to_points(depth.depth[f], fx=depth.fx, fy=depth.fy, cx=depth.cx, cy=depth.cy,
-                                  depth_scale=depth.depth_scale, depth_trunc=6.0, pixel_stride=stride,
-                                  camera_to_map=camera_pose(depth.frame_rotation[f], depth.frame_position[f]))
-        pts.append(p)
-        frames.append(np.full(len(p), f, np.int32))
-    return np.concatenate(pts), np.concatenate(frames)
+#: cloudgrid's 3D-points maps: name → (``grid.logodds`` params on top of ``GRID``, ``post.threshold`` cut)
+CUT_DEMO = {"free_thresh": 0.75, "occupied_thresh": 0.25}  # the band-scan demo's cut
+CUT_HALF = {"free_thresh": 0.5, "occupied_thresh": 0.49}  # OctoMap's: occupied when p_occ > 0.5, else free (the
+# log-odds here are multiples of 0.05, so p_free < 0.49 is l > 0)
+COLUMN = {"free_space": "column", "band_slabs": 10, **BAND_PARAMS}
+VARIANTS = {
+    "footprint": ({}, CUT_DEMO),
+    "band": ({"free_space": "band", **BAND_PARAMS}, CUT_DEMO),
+    "column": (COLUMN, CUT_DEMO),
+    "column, cut 0.5": (COLUMN, CUT_HALF),
+    "column, bottom, cut 0.5": ({**COLUMN, "column_free": "bottom"}, CUT_HALF),
+    "column, bottom, l_free -0.2, cut 0.5 (the demo)": ({**COLUMN, "column_free": "bottom", "l_free": -0.2}, CUT_HALF),
+}
+#: the demo's depth branch before this bench: ``transform.depth_to_scan`` (band) → ``grid.logodds`` (scans)
+BAND_SCAN = {"method": "band", "min_obstacle_height": BAND[0], "max_obstacle_height": BAND[1],
+             "height_reference": "map", "range_min": 0.4, "range_max": 6.0, "pixel_stride": 2, "angle_min": -0.65,
+             "angle_max": 0.65, "angle_increment": 0.0017}
 
 
-def octomap_ternary(octomap, points, frames, depth, geometry, resolution, band):
+def octomap_tree(octomap, cloud, resolution: float):
+    """An ``OcTree`` of every frame's points, each inserted from its sensor (``insertPointCloud``)."""
+    tree = octomap.OcTree(resolution)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(cloud.obs_frame, minlength=cloud.n_frames))])
+    for f in range(cloud.n_frames):
+        idx = cloud.obs_point[indptr[f]:indptr[f + 1]]
+        tree.insertPointCloud(np.ascontiguousarray(cloud.points[idx], np.float64),
+                              np.ascontiguousarray(cloud.frame_position[f], np.float64))
+    return tree
+
+
+def octomap_projection(tree, geometry, band: tuple[float, float]):
+    """octomap_server's projected 2D map of ``tree`` on ``geometry`` (a :class:`~stages.model.TernaryGrid`).
+
+    Each leaf overlapping the band in z covers all the cells under its square; occupied leaves win, free
+    leaves mark the cells they cover that no occupied leaf does. The grid's lattice must be OctoMap's
+    (cell borders at multiples of the resolution), as the synthetic truth's is.
+    """
     from stages.model import FREE, OCCUPIED, UNKNOWN, TernaryGrid
 
-    tree = octomap.OcTree(resolution)
-    for f in range(depth.n_frames):
-        tree.insertPointCloud(np.ascontiguousarray(points[frames == f]), np.ascontiguousarray(depth.frame_position[f]))
-    occupied, free = (np.asarray(a) for a in tree.extractPointCloud())
-    cells = np.full(geometry.shape, UNKNOWN, np.int8)
-    for pts, value in ((free, FREE), (occupied, OCCUPIED)):
-        if len(pts):
-            pts = pts[(pts[:, 2] >= band[0]) & (pts[:, 2] <= band[1])]
-            c = geometry.cell_of(pts[:, :2])
-            c = c[geometry.inside(c)]
-            cells[c[:, 1], c[:, 0]] = value  # occupied last: any occupied leaf in the band wins
-    return TernaryGrid(geometry, cells, np.where(cells == FREE, 1.0, np.where(cells == OCCUPIED, 0.0, np.nan))
-                       .astype(np.float32), depth.frame_position[:, :2].copy())
+    res = geometry.resolution
+    squares = {True: [], False: []}  # (first column, first row, cells across)
+    for leaf in tree.begin_leafs():
+        x, y, z = leaf.getCoordinate()
+        half = leaf.getSize() / 2.0
+        if not (z + half > band[0] and z - half < band[1]):
+            continue
+        squares[bool(tree.isNodeOccupied(leaf.current_node))].append(
+            (round((x - half - geometry.origin_x) / res), round((y - half - geometry.origin_y) / res),
+             round(2 * half / res)))
+    paint = np.full(geometry.shape, -1, np.int8)  # -1 unknown, 0 free, 1 occupied
+    for occupied in (False, True):  # occupied last: it overrides
+        for i, j, n in squares[occupied]:
+            i0, j0 = max(i, 0), max(j, 0)
+            i1, j1 = min(i + n, geometry.width), min(j + n, geometry.height)
+            if i0 < i1 and j0 < j1:
+                paint[j0:j1, i0:i1] = 1 if occupied else 0
+    cells = np.where(paint == 1, OCCUPIED, np.where(paint == 0, FREE, UNKNOWN)).astype(np.int8)
+    p_free = np.where(paint == 0, 1.0, np.where(paint == 1, 0.0, np.nan)).astype(np.float32)
+    return TernaryGrid(geometry, cells, p_free, np.zeros((0, 2)))
+
+
+def timed(fn, warm_up: bool = True):
+    """``fn()``, its wall seconds and its CPU seconds (this process, all threads), after one untimed warm-up
+    call (the numba kernels compiled). On a shared machine the CPU seconds are the steadier measure."""
+    if warm_up:
+        fn()
+    start, cpu = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - start, time.process_time() - cpu
+
+
+def cloudgrid_maps(cloud, depth, truth, resolution: float) -> dict:
+    """Every cloudgrid map of ``VARIANTS`` and the band-scan branch: seconds and scores."""
+    results = {}
+    grid = {**GRID, "resolution": resolution}
+    for name, (params, cut) in VARIANTS.items():
+        def build(params=params, cut=cut):
+            out = run_stage("grid.logodds", {"cloud": cloud}, **{**grid, **params})
+            return run_stage("post.threshold", out, **cut)["ternary"]
+        ternary, seconds, cpu = timed(build)
+        results[name] = {"seconds": round(seconds, 3), "cpu_seconds": round(cpu, 3), **score(ternary, truth)}
+
+    def band_scan():
+        scans = run_stage("transform.depth_to_scan", {"depth": depth}, **BAND_SCAN)
+        grid_scans = {**grid, "source": "scans"}
+        out = run_stage("grid.logodds", scans, **grid_scans)
+        return run_stage("post.threshold", out, **CUT_DEMO)["ternary"]
+    ternary, seconds, cpu = timed(band_scan)
+    results["band_scan (the demo before)"] = {"seconds": round(seconds, 3), "cpu_seconds": round(cpu, 3),
+                                              **score(ternary, truth)}
+    return results
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--pixel-stride", type=int, default=4)
+    parser.add_argument("--pixel-reduce", choices=("sample", "median"), default="median",
+                        help="the strided pixels, or each block's median depth (transform.depth_to_cloud)")
     parser.add_argument("--resolution", type=float, default=0.05)
+    parser.add_argument("--no-octomap", action="store_true", help="only cloudgrid's maps")
     parser.add_argument("--json", help="write the results here too")
     args = parser.parse_args()
-    from stages.eval.metrics import compare_maps
-    from stages.model import GROUND, IGNORED, OBSTACLE, PointMap
-
-    band = (0.10, 0.60)
-    scene = run_stage("load.synthetic", {}, min_obstacle_height=band[0], max_obstacle_height=band[1])
-    truth, depth = scene["reference"], scene["depth"]
-    points, frames = depth_points(depth, args.pixel_stride)
-    z = points[:, 2]
-    cls = np.where(z < band[0], GROUND, np.where(z <= band[1], OBSTACLE, IGNORED)).astype(np.uint8)
-    cloud = PointMap(depth.frame_time, depth.frame_position, depth.frame_rotation, points, cls, frames,
-                     np.arange(len(points), dtype=np.int32))
-    results = {"points": int(len(points)), "frames": int(depth.n_frames)}
-    grid = {"source": "cloud", "resolution": args.resolution, "padding": 0.5, "z_max": 6.0, "alpha": 0.05,
-            "l_occ": 0.85, "l_free": -0.4}
-    for free_space in ("footprint", "band"):
-        extra = {"free_space": "band", "min_obstacle_height": band[0], "max_obstacle_height": band[1],
-                 "height_reference": "map"} if free_space == "band" else {}
-        run_stage("grid.logodds", {"cloud": cloud}, **grid, **extra)  # compile
-        start = time.perf_counter()
-        out = run_stage("grid.logodds", {"cloud": cloud}, **grid, **extra)
-        seconds = time.perf_counter() - start
-        ternary = run_stage("post.threshold", out, free_thresh=0.75, occupied_thresh=0.25)["ternary"]
-        m = compare_maps(ternary, truth).metrics
-        results[f"cloudgrid_{free_space}"] = {"seconds": round(seconds, 2), **{k: round(float(m[k]), 4) for k in KEYS}}
+    out = scene()
+    truth, depth = out["reference"], out["depth"]
+    cloud = depth_cloud(depth, args.pixel_stride, args.pixel_reduce)
+    results: dict = {"points": int(cloud.n_points), "frames": int(cloud.n_frames), "pixel_stride": args.pixel_stride,
+                     "pixel_reduce": args.pixel_reduce}
+    results.update(cloudgrid_maps(cloud, depth, truth, args.resolution))
     try:
         import pyoctomap as octomap
     except ImportError:
+        octomap = None
         results["octomap"] = "pyoctomap is not installed (pip install pyoctomap)"
-    else:
-        geometry = ternary.geometry
-        start = time.perf_counter()
-        octo = octomap_ternary(octomap, points, frames, depth, geometry, args.resolution, band)
-        seconds = time.perf_counter() - start
-        m = compare_maps(octo, truth).metrics
-        results["octomap"] = {"seconds": round(seconds, 2), **{k: round(float(m[k]), 4) for k in KEYS}}
-        for free_space in ("footprint", "band"):
-            results[f"speedup_{free_space}"] = round(seconds / results[f"cloudgrid_{free_space}"]["seconds"], 1)
+    if octomap is not None and not args.no_octomap:
+        tree, insert, insert_cpu = timed(lambda: octomap_tree(octomap, cloud, args.resolution), warm_up=False)
+        octo, project, project_cpu = timed(lambda: octomap_projection(tree, truth.geometry, BAND), warm_up=False)
+        total, total_cpu = insert + project, insert_cpu + project_cpu
+        results["octomap"] = {"seconds": round(total, 2), "cpu_seconds": round(total_cpu, 2),
+                              "insert_seconds": round(insert, 2), "project_seconds": round(project, 2),
+                              "leaves": int(tree.getNumLeafNodes()), **score(octo, truth)}
+        for name, row in list(results.items()):
+            if isinstance(row, dict) and name != "octomap" and "seconds" in row:
+                results[f"speedup_{name}"] = {"wall": round(total / row["seconds"], 1),
+                                              "cpu": round(total_cpu / row["cpu_seconds"], 1)}
     print(json.dumps(results, indent=1))
     if args.json:
         with open(args.json, "w") as fh:

@@ -8,8 +8,9 @@
 #          depth camera saw (the "observed area").
 # sparse:  the feature points, as a visual SLAM map would hold them → height band → ray casting into
 #          visit/occupied counters → p_free → free/occupied/unknown.
-# depth:   the depth frames → a level scan of the same band (pointcloud_to_laserscan style) → log-odds
-#          with the inverse range sensor model → free/occupied/unknown.
+# depth:   the depth frames → 3D points (a 4 x 4 block's median depth each) → log-odds with the inverse
+#          range sensor model in 5 cm slabs of the same band (column free space, OctoMap's projection; free
+#          only where the floor was seen) → free/occupied/unknown.
 # scores:  each map against the truth twice: the solid truth (every cell a solid in the band covers) and
 #          the observable truth (only the obstacle cells beside free floor: the surfaces a sensor can see,
 #          the inside of walls and cabinets unknown); and the sparse map against the depth map
@@ -42,28 +43,38 @@ stages:
   - stage: post.threshold
     name: sparse.map
     params: {free_thresh: 0.55, occupied_thresh: 0.50}
-  # -- the Kinect-depth map (the depth camera as a 2D laser)
-  - stage: transform.depth_to_scan
-    name: depth.scan
+  # -- the Kinect-depth map (the depth frames as 3D points, column free space)
+  - stage: transform.depth_to_cloud
+    name: depth.points
     inputs: {depth: scene}
     params:
-      method: band
-      min_obstacle_height: 0.10           # the same band, heights above the floor (z = 0 in the scene)
+      pixel_stride: 4            # one point per 4 x 4 pixel block, at the block's median depth: less axial noise
+      pixel_reduce: median
+      depth_trunc: 6.0           # m: the Kinect's range
+      min_obstacle_height: 0.10  # the same band, heights above the floor (z = 0 in the scene)
       max_obstacle_height: 0.60
       height_reference: map
-      range_min: 0.4             # m: the Kinect's valid range
-      range_max: 6.0
-      pixel_stride: 2
-      angle_min: -0.65           # rad: a little wider than the image's ±0.55, since a camera looking
-      angle_max: 0.65            #   down sees the floor corners at larger bearings
-      angle_increment: 0.0017
   - stage: grid.logodds
     name: depth.logodds
-    inputs: {scans: depth.scan}
-    params: {resolution: 0.05, extent: auto, padding: 0.5, z_max: 6.0, alpha: 0.05, l_occ: 0.85, l_free: -0.4}
+    inputs: {cloud: depth.points}
+    params:
+      source: cloud              # the points (the scene also makes laser scans)
+      resolution: 0.05
+      extent: auto
+      padding: 0.5
+      z_max: 6.0
+      alpha: 0.05
+      l_occ: 0.85                # OctoMap's hit (p 0.7)
+      l_free: -0.2               # a miss weaker than OctoMap's (p 0.45, not 0.4): a thin leg stays an obstacle
+      free_space: column         # the band in slabs; a cell as occupied as its most occupied slab
+      band_slabs: 10             # 5 cm slabs
+      column_free: bottom        # free only where a ray reached the band's bottom (a seat's top is not floor)
+      min_obstacle_height: 0.10
+      max_obstacle_height: 0.60
+      height_reference: map
   - stage: post.threshold
     name: depth.map
-    params: {free_thresh: 0.75, occupied_thresh: 0.25}
+    params: {free_thresh: 0.5, occupied_thresh: 0.49}  # OctoMap's cut: occupied when p_occ > 0.5, else free
   # -- scores
   - stage: eval.compare
     name: score.sparse_vs_truth

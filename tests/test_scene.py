@@ -315,14 +315,15 @@ def test_the_depth_map_is_accurate_and_complete_on_the_observed_area(demo, capsy
     with capsys.disabled():
         print(f"\n  demo: depth map completeness {scores['depth.map'][0]:.3f} accuracy {scores['depth.map'][1]:.3f}; "
               f"sparse map completeness {scores['sparse.map'][0]:.3f} accuracy {scores['sparse.map'][1]:.3f}")
-    assert scores["depth.map"][0] >= 0.90 and scores["depth.map"][1] >= 0.95
+    assert scores["depth.map"][0] >= 0.99 and scores["depth.map"][1] >= 0.99
     assert scores["sparse.map"][1] > 0.9  # the sparse map knows less, and what it knows is mostly free space
     # the sparse map pinned (the demo is deterministic; printed values 0.861 / 0.969, so +-0.0015 holds them
     # with rounding to spare): a change to p_free, the thresholds or the ray casting moves these (issue 16)
     assert math.isclose(scores["sparse.map"][0], 0.861, abs_tol=0.0015), scores["sparse.map"]
     assert math.isclose(scores["sparse.map"][1], 0.969, abs_tol=0.0015), scores["sparse.map"]
-    assert math.isclose(scores["depth.map"][0], 0.933, abs_tol=0.0015), scores["depth.map"]
-    assert math.isclose(scores["depth.map"][1], 0.967, abs_tol=0.0015), scores["depth.map"]
+    # the depth map pinned too (3D points, column free space; printed 0.995 / 0.995)
+    assert math.isclose(scores["depth.map"][0], 0.9953, abs_tol=0.0015), scores["depth.map"]
+    assert math.isclose(scores["depth.map"][1], 0.9947, abs_tol=0.0015), scores["depth.map"]
     out = demo.config.output_dir
     metrics = json.loads((out / "depth_vs_truth.json").read_text())
     assert math.isclose(metrics["metrics"]["accuracy"], scores["depth.map"][1], abs_tol=1e-3)
@@ -343,5 +344,5 @@ def test_the_depth_map_sees_under_the_table_and_not_into_the_shelf(demo):
     for shelf in scene.piece_boxes("shelf"):
         outline = np.concatenate([shelf[:, :3].min(axis=0), shelf[:, 3:].max(axis=0)])
         inside = footprint_cells(depth_map, outline, inset=0.03)
-        # the scan sees some way into the open compartments, but the front is an obstacle
+        # the camera sees some way into the open compartments, but the front is an obstacle
         assert (inside == OCCUPIED).sum() >= 5 and (inside == FREE).mean() < 0.25

@@ -175,6 +175,10 @@ class LogOddsParams(ExtentParams, FreeSpaceParams):
                                       description="no-returns and readings >= z_max clear this far (default z_max)")
     l_min: float = param(-2.0, description="clamp: lowest log-odds (p_occ 0.12)")
     l_max: float = param(3.5, description="clamp: highest log-odds (p_occ 0.97)")
+    column_free: Literal["any", "bottom"] = param(
+        "any", description="free_space column (3D points): a cell with no occupied slab is free when its observed "
+                           "slabs are (any, OctoMap's projection) or only when its bottom slab is observed too "
+                           "(bottom: a ray reached the band's bottom there, not only passed over a seat or a crate)")
 
     #: 16 bytes per cell of kernel state
     max_cells: ClassVar[int] = LOGODDS_MAX_CELLS
@@ -186,6 +190,8 @@ class LogOddsParams(ExtentParams, FreeSpaceParams):
                              "a return must raise the occupancy and a pass lower it")
         if not self.l_min < self.l0 < self.l_max:
             raise ValueError(f"need l_min < l0 < l_max (got l_min={self.l_min}, l0={self.l0}, l_max={self.l_max})")
+        if self.column_free != "any" and self.free_space != "column":
+            raise ValueError(f"column_free {self.column_free!r} needs free_space: column (got {self.free_space!r})")
         return self
 
 
@@ -239,7 +245,7 @@ def _logodds_grid(source: LaserScans | PointMap, params: LogOddsParams) -> GridG
     return geometry
 
 
-@stage("grid.logodds", version=2, params=LogOddsParams, optional_inputs=("scans", "cloud"),
+@stage("grid.logodds", version=3, params=LogOddsParams, optional_inputs=("scans", "cloud"),
        needs_one_of=("scans", "cloud"),
        outputs=("probability",),
        description="Log-odds occupancy, inverse range sensor model, of laser scans or 3D points (one update per "
@@ -261,7 +267,8 @@ def run_logodds(inputs: dict, params: LogOddsParams) -> dict:
             z_lo, z_hi, band_report = _band(source, params)
             logodds, observed, report = map_logodds_slabs(source, geometry, z_lo=z_lo, z_hi=z_hi, progress=progress,
                                                           n_slabs=_slabs(params),
-                                                          ground_end=params.ground_end == "visit", **model)
+                                                          ground_end=params.ground_end == "visit",
+                                                          require_bottom=params.column_free == "bottom", **model)
         else:
             logodds, observed, report = map_logodds(source, geometry, variant=params.variant, progress=progress,
                                                     **model)

@@ -1,5 +1,5 @@
 """``transform.*`` stages: put a cloud into the z-up map frame whose x-y plane is the ground, and turn depth
-frames into laser scans. The algorithms are in :mod:`stages.transform`."""
+frames into laser scans or a cloud. The algorithms are in :mod:`stages.transform`."""
 
 from __future__ import annotations
 
@@ -206,3 +206,32 @@ def run_depth_to_scan(inputs: dict, params: DepthToScanParams) -> dict:
             angle_increment=params.angle_increment, empty_as_no_return=params.empty_as_no_return,
             progress=progress)
     return {"scans": scans, "report": report}
+
+
+# -- transform.depth_to_cloud ----------------------------------------------------------------------------
+
+
+class DepthToCloudParams(HeightBandParams):
+    pixel_stride: int = param(4, ge=1, le=64, description="every n-th pixel along both image axes (median: one "
+                                                          "point per n × n block)")
+    pixel_reduce: Literal["sample", "median"] = param(
+        "sample", description="sample: the strided pixels; median: each block's median valid depth, at the block's "
+                              "centre (the axial noise of a flat surface drops about n-fold)")
+    depth_trunc: float = param(6.0, unit="m", gt=0, description="deeper pixels are dropped")
+
+
+@stage("transform.depth_to_cloud", version=1, params=DepthToCloudParams, inputs=("depth",), outputs=("cloud",),
+       description="Depth frames → a classified 3D cloud, one cloud frame per depth frame (for grid.logodds)")
+def run_depth_to_cloud(inputs: dict, params: DepthToCloudParams) -> dict:
+    from stages.transform.depth_cloud import depth_frames_to_cloud
+
+    with progress_callback() as progress:
+        cloud, report = depth_frames_to_cloud(
+            inputs["depth"], pixel_stride=params.pixel_stride, pixel_reduce=params.pixel_reduce,
+            depth_trunc=params.depth_trunc, min_obstacle_height=params.min_obstacle_height,
+            max_obstacle_height=params.max_obstacle_height, height_reference=params.height_reference,
+            floor_height=params.floor_height, progress=progress)
+    if cloud.n_points == 0:
+        raise ValueError(f"no valid depth in {report['frames']} frames (all pixels invalid or beyond depth_trunc "
+                         f"{params.depth_trunc} m)")
+    return {"cloud": cloud, "report": report}

@@ -7,7 +7,9 @@ visit / occupied counters (or log-odds), a ray cell updating the slabs its 3D se
 an end point the slab of its height (:mod:`stages.grid._slab_kernels`). A 2D cell then takes the state
 of its **most occupied observed slab** (OctoMap's projected map, octomap_server's rule: occupied if any
 slab is, free if an observed slab is free and none is occupied, else unknown): passes over the island
-top no longer outvote the top's own hits below them.
+top no longer outvote the top's own hits below them. ``require_bottom`` (log-odds) is stricter about free:
+a cell with no occupied slab is known only when its bottom slab was observed, so rays that passed over a
+seat or a crate top (its solid below them never seen) do not make it free.
 """
 
 from __future__ import annotations
@@ -64,7 +66,8 @@ def column_counters(visit: np.ndarray, occupied: np.ndarray) -> tuple[np.ndarray
             np.take_along_axis(occupied, pick, 0)[0].astype(np.int32))
 
 
-def column_logodds(logodds: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def column_logodds(logodds: np.ndarray, observed: np.ndarray, *, require_bottom: bool = False,
+                   l0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Per cell, the log-odds of its most occupied observed slab.
 
     Parameters
@@ -73,16 +76,33 @@ def column_logodds(logodds: np.ndarray, observed: np.ndarray) -> tuple[np.ndarra
         Per-slab log-odds.
     observed : (S, H, W) bool
         Slabs ever updated.
+    require_bottom : bool
+        A cell whose most occupied slab holds no occupied evidence (log-odds ``<= l0``) is observed only
+        when its bottom slab is: a ray reached the bottom of the band over it (it saw the floor there),
+        rather than only passing over it higher up, above a seat or a crate top it cannot tell from floor.
+    l0 : float
+        The prior log-odds (``require_bottom``).
 
     Returns
     -------
     logodds : (H, W) float64
         The highest log-odds among the observed slabs (0 where none is).
     observed : (H, W) bool
-        Cells with an observed slab.
+        Cells with an observed slab (and, with ``require_bottom``, free ones with an observed bottom slab).
+
+    Examples
+    --------
+    Two slabs: a cell passed in its top slab only, a cell passed in both, a cell hit in its top slab.
+
+    >>> lo = np.array([[[0.0, -0.4, 0.0]], [[-0.4, -0.4, 0.85]]]); seen = lo != 0
+    >>> column_logodds(lo, seen)[1].tolist(), column_logodds(lo, seen, require_bottom=True)[1].tolist()
+    ([[True, True, True]], [[False, True, True]])
     """
     known = observed.any(axis=0)
-    return np.where(known, np.where(observed, logodds, -np.inf).max(axis=0), 0.0), known
+    top = np.where(known, np.where(observed, logodds, -np.inf).max(axis=0), 0.0)
+    if require_bottom:
+        known &= (top > l0) | observed[0]
+    return top, known
 
 
 def count_observations_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z_hi: float, n_slabs: int,
@@ -179,7 +199,8 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
                       l_occ: float = 1.0, l_free: float = -1.0, l0: float = 0.0, alpha: float = 0.1,
                       z_max: float = 6.0, clear_range: float | None = None, l_min: float = -2.0,
                       l_max: float = 3.5, progress: ProgressCallback | None = None, ground_end: bool = True,
-                      per_slab: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
+                      per_slab: bool = False, require_bottom: bool = False, threads: int | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, dict]:
     """:func:`~stages.grid.map_logodds` of a z-up cloud (ray variant) with column free space.
 
     Parameters
@@ -199,6 +220,11 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
         slab of its height (True), or only where the segment crosses the band over it (False).
     per_slab : bool
         Return the ``(n_slabs, H, W)`` state instead of the column (:func:`column_logodds`).
+    require_bottom : bool
+        :func:`column_logodds`' rule: a cell with no occupied slab is known only with its bottom slab.
+    threads : int, optional
+        Frames whose beams are collected at once in parallel (default :func:`~stages.grid.default_threads`);
+        the map is the same for any number.
 
     Returns
     -------
@@ -209,6 +235,7 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
     """
     _check(geometry, z_lo, z_hi, n_slabs)
     clear = z_max if clear_range is None else clear_range
+    lanes = default_threads() if threads is None else max(1, int(threads))
     beams = _cloud_beams_3d(cloud, z_max=z_max, clear_range=clear)
     order = np.argsort(beams["frame"], kind="stable")
     frame, end, kind = beams["frame"][order], beams["end"][order], beams["kind"][order]
@@ -219,7 +246,7 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
     end_cont = np.ascontiguousarray(_continuous(geometry, end))
     size = geometry.width * geometry.height * n_slabs
     logodds = np.full(size, l0, np.float64)
-    stamp = np.full(size, -1, np.int64)
+    stamp = np.full(size, -1, np.int32)
     n_occ = n_free = 0
     start = time.perf_counter()
     n_batches = 1 if progress is None else min(50, max(1, cloud.n_frames // 20))
@@ -231,12 +258,15 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
                                     end_cont[e0:e1], kind[e0:e1], logodds, stamp, geometry.width, geometry.height,
                                     int(f0), float(l_occ - l0), float(l_free - l0),
                                     float(alpha / 2 / geometry.resolution), float(l_min), float(l_max),
-                                    float(z_lo), float(z_hi), int(n_slabs), bool(ground_end))
+                                    float(z_lo), float(z_hi), int(n_slabs), bool(ground_end),
+                                    max(1, min(lanes, int(f1 - f0))))
         n_occ += int(o)
         n_free += int(fr)
-    shape = (n_slabs, *geometry.shape)
-    slab_lo, slab_seen = logodds.reshape(shape), (stamp >= 0).reshape(shape)
-    lo2, observed = (slab_lo, slab_seen) if per_slab else column_logodds(slab_lo, slab_seen)
+    shape = (*geometry.shape, n_slabs)  # the kernel's cell-major layout → (n_slabs, H, W)
+    slab_lo = np.ascontiguousarray(np.moveaxis(logodds.reshape(shape), 2, 0))
+    slab_seen = np.ascontiguousarray(np.moveaxis((stamp >= 0).reshape(shape), 2, 0))
+    lo2, observed = ((slab_lo, slab_seen) if per_slab
+                     else column_logodds(slab_lo, slab_seen, require_bottom=require_bottom, l0=l0))
     report = {"frames": int(cloud.n_frames), **beams["counts"], "slabs": int(n_slabs), "occupied_updates": n_occ,
               "free_updates": n_free, "known_cells": int(slab_seen.any(axis=0).sum()),
               "grid": f"{geometry.width}x{geometry.height}",

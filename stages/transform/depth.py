@@ -53,9 +53,45 @@ def clean_depth(depth: np.ndarray) -> np.ndarray:
     return depth if ok.all() else np.where(ok, depth, np.float32(0))
 
 
+def block_median(depth: np.ndarray, size: int) -> np.ndarray:
+    """Reduce a depth image by ``size`` along both axes: each block's median valid depth (0: none valid).
+
+    The lower median of the block's valid (non-zero) pixels: always one of their depths, never a value
+    between two surfaces (a block across a depth edge gives the nearer or the farther surface, not a
+    flying pixel between them). Blocks at the right and bottom edges may be partial.
+
+    Parameters
+    ----------
+    depth : (H, W) uint16 or float32
+        A cleaned depth image (:func:`clean_depth`: invalid pixels 0).
+    size : int
+        Block side, pixels.
+
+    Returns
+    -------
+    (ceil(H / size), ceil(W / size)) array of ``depth``'s dtype
+        Pixel ``(i, j)`` stands for the block centre ``(size i + (size - 1) / 2, size j + (size - 1) / 2)``.
+
+    Examples
+    --------
+    >>> block_median(np.array([[1000, 1002, 0, 0], [1001, 3000, 0, 2000]], np.uint16), 2)
+    array([[1001, 2000]], dtype=uint16)
+    """
+    h, w = depth.shape
+    hb, wb = -(-h // size), -(-w // size)
+    padded = np.zeros((hb * size, wb * size), depth.dtype)
+    padded[:h, :w] = depth
+    blocks = padded.reshape(hb, size, wb, size).transpose(0, 2, 1, 3).reshape(hb, wb, size * size)
+    valid = np.count_nonzero(blocks, axis=2)
+    ordered = np.sort(np.where(blocks > 0, blocks, np.inf if blocks.dtype.kind == "f" else np.iinfo(blocks.dtype).max),
+                      axis=2)
+    pick = np.take_along_axis(ordered, np.maximum(valid - 1, 0)[..., None] // 2, axis=2)[..., 0]
+    return np.where(valid > 0, pick, 0).astype(depth.dtype)
+
+
 def depth_to_points(depth: np.ndarray, *, fx: float, fy: float, cx: float, cy: float, depth_scale: float,
                     depth_trunc: float, pixel_stride: int = 1, camera_to_map: np.ndarray | None = None,
-                    voxel_size: float = 0.0) -> tuple[np.ndarray, int, int]:
+                    voxel_size: float = 0.0, pixel_reduce: str = "sample") -> tuple[np.ndarray, int, int]:
     """Back-project a depth image to 3D points with Open3D (``create_from_depth_image``).
 
     A pixel ``(u, v)`` with depth ``z = depth / depth_scale`` metres becomes the camera-frame point
@@ -79,6 +115,10 @@ def depth_to_points(depth: np.ndarray, *, fx: float, fy: float, cx: float, cy: f
         Camera→map transform; the identity (camera frame) by default.
     voxel_size : float
         If > 0, down-sample the frame's points on a voxel grid of this size (metres, map frame).
+    pixel_reduce : {"sample", "median"}
+        ``sample``: the pixels ``(pixel_stride i, pixel_stride j)``; ``median``: one point per block of
+        ``pixel_stride`` × ``pixel_stride`` pixels, at the block's centre, with its median valid depth
+        (:func:`block_median`): the axial noise drops about ``pixel_stride``-fold on a flat surface.
 
     Returns
     -------
@@ -103,6 +143,12 @@ def depth_to_points(depth: np.ndarray, *, fx: float, fy: float, cx: float, cy: f
     import open3d as o3d
 
     depth = clean_depth(depth)
+    if pixel_reduce not in ("sample", "median"):
+        raise ValueError(f"pixel_reduce must be 'sample' or 'median' (got {pixel_reduce!r})")
+    if pixel_reduce == "median" and pixel_stride > 1:
+        s = pixel_stride
+        depth = block_median(depth, s)
+        fx, fy, cx, cy, pixel_stride = fx / s, fy / s, (cx - (s - 1) / 2) / s, (cy - (s - 1) / 2) / s, 1
     h, w = depth.shape
     sampled = depth[::pixel_stride, ::pixel_stride]
     invalid = int(np.count_nonzero(sampled == 0))
