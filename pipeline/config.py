@@ -125,7 +125,7 @@ def _apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> tupl
         if match is None:
             prefix = key.rsplit(".", 1)[0]
             raise ConfigError(f"--set {item!r}: no stage named {prefix!r} in the config"
-                              f"{did_you_mean(prefix, names)}")
+                              f"{did_you_mean(prefix, names) if names else ''}")
         targets = names[match]
         if len(targets) > 1:
             raise ConfigError(f"--set {item!r}: {len(targets)} stages match {match!r}; "

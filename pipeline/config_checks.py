@@ -33,11 +33,12 @@ def parse_memory_size(value: Any) -> int:
     if isinstance(value, int | float):
         if not value > 0 or value != value or value == float("inf"):
             raise ValueError(f"must be > 0 bytes (got {value!r})")
-        return int(value)
-    match = _SIZE.fullmatch(value) if isinstance(value, str) else None
-    if match is None:
-        raise ValueError(f"expected a size such as 4GB or a number of bytes (got {value!r})")
-    size = int(float(match.group(1)) * _UNITS[match.group(2).lower()])
+        size = int(value)  # 0.5 is 0 bytes: refused below, as "0.1" is
+    else:
+        match = _SIZE.fullmatch(value) if isinstance(value, str) else None
+        if match is None:
+            raise ValueError(f"expected a size such as 4GB or a number of bytes (got {value!r})")
+        size = int(float(match.group(1)) * _UNITS[match.group(2).lower()])
     if size <= 0:
         raise ValueError(f"must be > 0 bytes (got {value!r})")
     return size
