@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -140,16 +140,65 @@ def _entry_points() -> Iterable[Any]:
 FAMILY_ORDER = ("load", "transform", "filter", "classify", "grid", "post", "eval", "export")
 
 
-def all_stages() -> dict[str, StageSpec]:
-    """Every registered stage, in pipeline order (load → transform → grid → post → export)."""
+def _order(name: str) -> tuple:
+    family = name.split(".", 1)[0]
+    rank = FAMILY_ORDER.index(family) if family in FAMILY_ORDER else len(FAMILY_ORDER)
+    return (rank, name)
+
+
+def registered_stages() -> dict[str, StageSpec]:
+    """Every stage, with every built-in declaration module and plug-in imported, in pipeline order."""
     load_builtin_stages()
+    return {name: _REGISTRY[name] for name in sorted(_REGISTRY, key=_order)}
 
-    def order(name: str) -> tuple:
-        family = name.split(".", 1)[0]
-        rank = FAMILY_ORDER.index(family) if family in FAMILY_ORDER else len(FAMILY_ORDER)
-        return (rank, name)
 
-    return {name: _REGISTRY[name] for name in sorted(_REGISTRY, key=order)}
+class _StageTable(Mapping):
+    """:func:`all_stages` while the generated catalogue (pipeline/stage_catalogue.py) is current: the names
+    come from it, and a stage's declaration module is imported when the stage itself is looked up, so that
+    validating a config imports only the declarations it uses. Iterating over the values imports them all.
+    Stages registered in this process beyond the catalogue's (a test's) are listed too."""
+
+    def __init__(self, names: list[str], modules: dict[str, str]) -> None:
+        self._order, self._modules = list(names), dict(modules)
+
+    def _names(self) -> list[str]:
+        extra = [n for n in _REGISTRY if n not in self._modules]
+        return sorted([*self._order, *extra], key=_order) if extra else list(self._order)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names())
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._modules or name in _REGISTRY
+
+    def __getitem__(self, name: str) -> StageSpec:
+        if name not in _REGISTRY and name in self._modules:
+            importlib.import_module(self._modules[name])
+            if name not in _REGISTRY:  # (a catalogue that misplaced it: everything, then)
+                load_builtin_stages()
+        return _REGISTRY[name]
+
+
+_table: _StageTable | None = None
+
+
+def all_stages() -> Mapping[str, StageSpec]:
+    """Every registered stage, in pipeline order (load → transform → grid → post → export): a mapping
+    that imports a declaration module when one of its stages is looked up (see :class:`_StageTable`),
+    or, without a current catalogue or with plug-ins installed, a dict of them all imported."""
+    global _table
+    if _table is None and not _loaded:
+        from .stage_catalogue import load_catalogue
+
+        catalogue = load_catalogue()
+        if catalogue is not None and isinstance(catalogue.get("modules"), dict):
+            _table = _StageTable(catalogue["names"], catalogue["modules"])
+    if _table is not None and not _loaded:
+        return _table
+    return registered_stages()
 
 
 def get_stage(name: str) -> StageSpec:

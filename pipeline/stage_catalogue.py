@@ -80,15 +80,16 @@ def plugins_may_be_installed() -> bool:
 
 def build_catalogue() -> dict:
     """The reference, built live from the registry (built-in stages only)."""
-    from .registry import all_stages
+    from .registry import registered_stages
     from .stage_docs import markdown_reference, text_reference
 
-    stages = all_stages()
+    stages = registered_stages()
     foreign = [n for n, spec in stages.items() if not spec.module.startswith("pipeline.stages.")]
     if foreign:
         raise RuntimeError(f"plug-in stages are registered ({', '.join(foreign)}): the catalogue lists the "
                            "built-in stages only; make it without the plug-ins installed")
     return {"fingerprint": sources_fingerprint(), "names": list(stages), "text": text_reference(),
+            "modules": {name: spec.module for name, spec in stages.items()},
             "stage_text": {name: text_reference(name) for name in stages}, "markdown": markdown_reference()}
 
 
@@ -110,10 +111,10 @@ def reference(name: str | None = None, *, markdown: bool = False) -> tuple[str |
     stage: from the catalogue when it can serve, else built live."""
     catalogue = load_catalogue()
     if catalogue is None:
-        from .registry import all_stages
+        from .registry import registered_stages
         from .stage_docs import markdown_reference, text_reference
 
-        names = list(all_stages())
+        names = list(registered_stages())
         if name is not None and name not in names:
             return None, f"unknown stage {name!r}{did_you_mean(name, names)}"
         return (markdown_reference() if markdown else text_reference(name)), ""

@@ -122,8 +122,18 @@ def test_validating_imports_no_numpy(tmp_path):
     tests/test_startup_thresholds.py) and NPZ exporters validated, without NumPy (no shared data needed)."""
     code, modules, stdout = run_fresh(tmp_path, "validate", str(write_small_dump(tmp_path)))
     assert code == 0 and ": ok (12 stages" in stdout, stdout
-    assert "pipeline.stages.load.rgbd" in modules and "stages.io.map_thresholds" in modules
+    assert "pipeline.stages.grid" in modules and "stages.io.map_thresholds" in modules
     assert "numpy" not in modules and heavy_in(modules) == []
+
+
+def test_every_declaration_imports_without_numpy():
+    """The registry's full scan (what a config imports without a current catalogue, and ``stages`` with a
+    plug-in) imports every declaration module, and still no NumPy."""
+    code = ("import sys\nfrom pipeline.registry import registered_stages\nn = len(registered_stages())\n"
+            "print(n, 'numpy' in sys.modules, 'pipeline.stages.load.rgbd' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    count, numpy_loaded, rgbd = out.stdout.split()
+    assert int(count) > 25 and numpy_loaded == "False" and rgbd == "True"
 
 
 def test_the_check_sees_an_eager_import(tmp_path):

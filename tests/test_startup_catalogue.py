@@ -70,6 +70,42 @@ def test_stages_prints_the_catalogue_without_pydantic():
     assert proc.stderr.strip() == "cloudgrid: error: unknown stage 'grid.count' (did you mean 'grid.counters'?)"
 
 
+def test_validating_imports_only_the_declarations_it_uses(tmp_path):
+    """With a current catalogue the registry imports a stage's declaration module when the stage is looked
+    up: a config of counters and thresholds imports grid and post, not the RGB-D or bag loaders; what it
+    reports is what the full registry reports (a misspelt stage gets the same did-you-mean)."""
+    if stage_catalogue.load_catalogue() is None:
+        pytest.skip(REMAKE if not stage_catalogue.plugins_may_be_installed() else "a plug-in is installed")
+    good = tmp_path / "good.yaml"
+    good.write_text("output_dir: out\nstages:\n  - stage: load.synthetic_room\n  - stage: transform.ground_frame\n"
+                    "    params: {up: '-y'}\n  - stage: grid.counters\n  - stage: post.probability\n"
+                    "  - stage: post.threshold\n")
+    proc, modules = _cli("validate", str(good))
+    assert proc.returncode == 0 and ": ok (5 stages" in proc.stdout, proc.stderr
+    declared = sorted(m for m in modules if m.startswith("pipeline.stages.") and m != "pipeline.stages.load")
+    assert declared == ["pipeline.stages.grid", "pipeline.stages.load.synthetic", "pipeline.stages.post",
+                        "pipeline.stages.transform"]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("output_dir: out\nstages:\n  - stage: grid.counter\n")
+    proc, _ = _cli("validate", str(bad))
+    assert proc.returncode == 2
+    assert "unknown stage 'grid.counter' (did you mean 'grid.counters'?)" in proc.stderr
+
+
+def test_the_lazy_table_is_the_registry():
+    """Names, order and specs of all_stages()'s table are the full scan's."""
+    from pipeline import registry
+
+    catalogue = stage_catalogue.load_catalogue()
+    if catalogue is None:
+        pytest.skip(REMAKE if not stage_catalogue.plugins_may_be_installed() else "a plug-in is installed")
+    table = registry._StageTable(catalogue["names"], catalogue["modules"])
+    full = registry.registered_stages()
+    assert list(table) == list(full) and len(table) == len(full)
+    assert all(table[name] is full[name] for name in full) and "grid.nope" not in table
+    assert table.get("grid.nope") is None
+
+
 def test_a_stale_catalogue_is_not_used(tmp_path, monkeypatch):
     """A catalogue made from other sources is ignored (the reference is built live); a current one is
     read as it is (here one whose text was replaced, to see that it is the one printed)."""
