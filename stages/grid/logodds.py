@@ -157,6 +157,15 @@ def beam_model_logodds(scans: LaserScans, geometry: GridGeometry, *, logodds: np
     -------
     n_occupied, n_free : int
         Number of occupied and free updates made.
+
+    Examples
+    --------
+    >>> scans = LaserScans(np.zeros(1), np.array([[0.5, 0.5, 0.0]]), np.eye(3)[None], np.array([[2.0]]), 0.0, 0.1,
+    ...                    0.1, 10.0)  # one beam along +x, 2 m; cell 3 lies beyond z + α/2
+    >>> geometry = GridGeometry(0.0, 0.0, 1.0, 4, 1); logodds, stamp, _ = new_state(geometry, 0.0)
+    >>> beam_model_logodds(scans, geometry, logodds=logodds, stamp=stamp, z_max=10.0, clear_range=10.0,
+    ...                    alpha=1.0), logodds.tolist()
+    ((1, 2), [[-1.0, -1.0, 1.0, 0.0]])
     """
     length, hit = scan_beam_lengths(scans, z_max=z_max, clear_range=clear_range)
     ends = scan_endpoints(scans, np.where(np.isfinite(length), np.maximum(length, 1e-9), 1.0))
@@ -198,7 +207,6 @@ def probability_from_logodds(logodds: np.ndarray, observed: np.ndarray) -> np.nd
     p = np.full(logodds.shape, np.nan, np.float32)
     p[observed] = 1.0 / (1.0 + np.exp(logodds[observed]))
     return p
-
 
 
 def _cast_rays(source: LaserScans | PointMap, geometry: GridGeometry, state: tuple | CompactGrid, *, n_frames: int,

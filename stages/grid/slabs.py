@@ -135,6 +135,18 @@ def count_observations_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: f
     report : dict
         ``rays``, ``skipped_outside``, ``grid``, ``slabs``, ``band_cells`` (slab visits of ray cells, end
         cells excluded) and ``off_band_cells``.
+
+    Examples
+    --------
+    A sensor 1 m up sees an obstacle point at z 0.4 three cells on; the band [0.2, 0.6] in two slabs. The
+    ray is above the band over cells 0 and 1, in the upper slab over cell 2, and ends in the upper slab:
+
+    >>> cloud = PointMap(np.zeros(1), np.array([[0.5, 0.5, 1.0]]), np.eye(3)[None], np.array([[3.5, 0.5, 0.4]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> visit, occupied, report = count_observations_slabs(cloud, GridGeometry(0.0, 0.0, 1.0, 4, 1), z_lo=0.2,
+    ...                                                    z_hi=0.6, n_slabs=2, threads=1)
+    >>> visit[:, 0].tolist(), occupied[:, 0].tolist(), report["off_band_cells"]
+    ([[0, 0, 0, 0], [0, 0, 1, 1]], [[0, 0, 0, 0], [0, 0, 0, 1]], 2)
     """
     _check(geometry, z_lo, z_hi, n_slabs)
     cls = cloud.point_class[cloud.obs_point]
@@ -189,6 +201,17 @@ def count_observations_column(cloud: PointMap, geometry: GridGeometry, **kwargs)
         Each cell's most occupied slab's counters.
     report : dict
         As :func:`count_observations_slabs`.
+
+    Examples
+    --------
+    The ray of :func:`count_observations_slabs`' example: each cell keeps its upper slab's counters.
+
+    >>> cloud = PointMap(np.zeros(1), np.array([[0.5, 0.5, 1.0]]), np.eye(3)[None], np.array([[3.5, 0.5, 0.4]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> counters, _ = count_observations_column(cloud, GridGeometry(0.0, 0.0, 1.0, 4, 1), z_lo=0.2, z_hi=0.6,
+    ...                                         n_slabs=2, threads=1)
+    >>> counters.visit.tolist(), counters.occupied.tolist()
+    ([[0, 0, 1, 1]], [[0, 0, 0, 1]])
     """
     visit, occupied, report = count_observations_slabs(cloud, geometry, **kwargs)
     visit2, occupied2 = column_counters(visit, occupied)
