@@ -1,6 +1,6 @@
 """End to end, as a user runs it: whole ``cloudgrid`` processes, start-up and imports included.
 
-    python bench/end_to_end.py [--reps 5] [--demo] [--rgbd] [--no-carmen]
+    python bench/end_to_end.py [--reps 5] [--demo] [--rgbd] [--no-carmen] [--floors]
 
 Every row is the median of ``--reps`` whole-process runs timed from outside by ``farm-bench`` (after one
 warm-up run that is not counted), or by ``time.perf_counter`` around ``subprocess.run`` without it; the
@@ -16,6 +16,10 @@ says more about the other processes than about this one.
 - **7-Scenes** (``--rgbd``): redkitchen, depth → points → log-odds and depth → scan → log-odds, cold.
 - **10 CARMEN logs**: ``configs/carmen_intel.yaml`` on every log in ``../shared/data/carmen``, one
   ``cloudgrid run`` per log with an empty cache, the total of the ten processes per run.
+
+- **floors** (``--floors``, printed first): ``python -c pass`` and ``python -c "import X"`` for the libraries a
+  command cannot do without (PyYAML and pydantic for ``validate``, NumPy for any run, numba for the kernels,
+  Open3D for the normals): no command that needs a library can start faster than its floor.
 
 Then one cold KITTI 00 run is broken down by stage (the stage times include the imports each stage makes:
 Open3D in ``classify.slope``, numba and its kernels in ``grid.counters``). ``bench/speed.py`` prints these
@@ -73,6 +77,28 @@ def whole_process(cmd: list[str], reps: int, env: dict | None = None) -> tuple[f
             walls.append(wall)
             cpus.append(after.children_user + after.children_system - before.children_user - before.children_system)
     return statistics.median(walls), statistics.median(cpus)
+
+
+#: (row name, the code ``python -c`` runs): the start-up floors
+FLOORS = [("python -c pass", "pass"), ("python: import yaml", "import yaml"),
+          ("python: from pydantic import BaseModel", "from pydantic import BaseModel"),
+          ("python: import yaml, pydantic (validate's floor)", "import yaml; from pydantic import BaseModel"),
+          ("python: import numpy", "import numpy"), ("python: import numba", "import numba"),
+          ("python: import open3d", "import open3d"),
+          ("python: import pipeline, numpy, numba, open3d (a cold run's)",
+           "import pipeline, yaml, numpy, numba, open3d; from pydantic import BaseModel")]
+
+
+def floors_table(reps: int) -> dict[str, tuple[float, float]]:
+    """Print and return name → (median wall s, median cpu s) of the start-up floors."""
+    python = str(ROOT / ".venv" / "bin" / "python")
+    figures = {}
+    for name, code in FLOORS:
+        before = load()
+        figures[name] = whole_process([python, "-c", code], reps)
+        print(f"  {name:<60} wall {figures[name][0]:7.2f} s   cpu {figures[name][1]:7.2f} s   (median of {reps}; "
+              f"load {before} → {load()})", flush=True)
+    return figures
 
 
 def fresh(tmp: str, run: str, *, numba: bool = False) -> list[str]:
@@ -154,9 +180,12 @@ def main() -> None:
     parser.add_argument("--demo", action="store_true", help="also the demo, cold and first-ever (slow)")
     parser.add_argument("--rgbd", action="store_true", help="also 7-Scenes redkitchen, both ways (cold)")
     parser.add_argument("--no-carmen", action="store_true", help="skip the 10 CARMEN logs")
+    parser.add_argument("--floors", action="store_true", help="first the floors: python -c pass and the imports")
     args = parser.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}, load average {load()}; whole processes, median of {args.reps}")
+    if args.floors:
+        floors_table(args.reps)
     whole_process_table(args.reps, demo=args.demo, carmen=not args.no_carmen, rgbd=args.rgbd)
     cold_breakdown()
 
