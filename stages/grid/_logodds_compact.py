@@ -11,6 +11,7 @@ and of every 255th frame, so a stamp equals the current one only if this frame s
 from __future__ import annotations
 
 import math
+import sys
 
 import numba
 import numpy as np
@@ -18,6 +19,7 @@ import numpy as np
 from ._logodds_rays import BEAM_HIT, free_span, occupied_cells
 
 STAMP_PERIOD = 255  #: frames between two clearings of the stamps (the stamps 1..255)
+_HIGH = 1 if sys.byteorder == "little" else 0  #: the byte of a uint16 cell that holds its stamp
 
 
 @numba.njit(cache=True, nogil=True)
@@ -27,13 +29,15 @@ def _clear_stamps(cells, lo, hi):
 
 
 @numba.njit(cache=True, nogil=True)
-def walk_compact(cells, p, count, major, minor, e, two_dx, two_dy, cur, table):
+def walk_compact(cells, stamps, p, count, major, minor, e, two_dx, two_dy, cur, table):
     """Update ``count`` cells of a walk (:func:`~stages.grid._logodds_rays.free_span`); the number updated.
 
-    ``cur`` is the frame's stamp << 8, ``table`` the next value index of each index.
+    ``stamps`` is ``cells`` viewed as bytes: a cell's stamp is its high byte, so a cell this frame already
+    updated costs one byte load and compare. ``cur`` is the frame's stamp << 8, ``table`` the next value
+    index of each index.
     """
     up = np.int64(p)
-    stamp = cur >> 8
+    stamp = np.uint8(cur >> 8)
     n = 0
     # the error kept in [-2 ddx, 0): a step when it reaches 0; both candidates computed, then selected
     # (no branch to mispredict, a two-instruction dependency from one cell to the next)
@@ -41,8 +45,8 @@ def walk_compact(cells, p, count, major, minor, e, two_dx, two_dy, cur, table):
     step_e = two_dy - two_dx
     step_p = major + minor
     for _ in range(count):
-        c = np.int64(cells[np.uint64(up)])  # signed: uint64 against int64 would compare in float64
-        if (c >> 8) != stamp:
+        if stamps[np.uint64(2 * up + _HIGH)] != stamp:
+            c = np.int64(cells[np.uint64(up)])  # signed: uint64 against int64 would compare in float64
             cells[np.uint64(up)] = cur | table[c & 0xFF]
             n += 1
         a = e + two_dy
@@ -86,6 +90,7 @@ def compact_band(origin_cells, indptr, end_cells, end_kind, flags, cells, occ_ne
     n_occ = 0
     n_free = 0
     scratch = np.empty(2 * int(math.ceil(max(half_alpha, 0.0))) + 6, np.int64)
+    stamps = cells.view(np.uint8)
     for f in range(origin_cells.shape[0]):
         tag = frame_offset + f
         if f == 0 or tag % STAMP_PERIOD == 0:
@@ -103,7 +108,8 @@ def compact_band(origin_cells, indptr, end_cells, end_kind, flags, cells, occ_ne
                     ox, oy, end_cells[e, 0], end_cells[e, 1], end_kind[e] == BEAM_HIT, half_alpha, width, row_lo,
                     row_hi)
                 if count > 0:
-                    n_free += walk_compact(cells, p, count, major, minor, err, two_dx, two_dy, cur, free_next)
+                    n_free += walk_compact(cells, stamps, p, count, major, minor, err, two_dx, two_dy, cur,
+                                           free_next)
     return n_occ, n_free
 
 
