@@ -44,10 +44,11 @@ def _loaded(free: float, occupied: float, negate: bool, nav2: str) -> list[int]:
 
 
 @pytest.mark.parametrize("negate", [False, True])
-# the last two rows are thresholds on a grey's own occupancy (k / 255), where jazzy's float32 and humble's float64
-# disagree on up to 79 greys: there the humble term of the rule decides
+# the last four rows are thresholds on a grey's own occupancy (k / 255), where jazzy's float32 and humble's float64
+# disagree on up to 79 greys: there the humble term of the rule decides; at the two after them, a grey that loads
+# as free in one version only would be chosen if the rule's both-versions test were loosened
 @pytest.mark.parametrize(("free", "occupied"), [(0.25, 0.65), (0.1, 0.9), (0.45, 0.5), (4 / 255, 204 / 255),
-                                                (50 / 255, 130 / 255)])
+                                                (50 / 255, 130 / 255), (14 / 255, 88 / 255), (160 / 255, 184 / 255)])
 def test_scale_greys_follow_the_documented_rule(free: float, occupied: float, negate: bool) -> None:
     jazzy, humble = _loaded(free, occupied, negate, "jazzy"), _loaded(free, occupied, negate, "humble")
     occupied_grey, free_greys = scale_greys(free, occupied, negate)
@@ -63,11 +64,13 @@ def test_scale_greys_follow_the_documented_rule(free: float, occupied: float, ne
         candidates = [g for g in candidates if abs(humble[g] - v) == best_humble]
         occupancy = free + v / 100.0 * (occupied - free)
         ideal = 255.0 * (occupancy if negate else 1.0 - occupancy)
+        # the nearest, up to the inverse's rounding: an exact half (14/255, 88/255, v = 75: 185.5, computed as
+        # 185.50000000000003) may go either way; of greys exactly as near, the lowest (np.argmin's first)
         best = min(abs(g - ideal) for g in candidates)
         g = int(free_greys[v])
-        assert g in candidates and abs(g - ideal) == best, (v, g, candidates, ideal)
-        # the lowest of equally near greys (np.argmin's first)
-        assert g == min(c for c in candidates if abs(c - ideal) == best)
+        assert g in candidates and abs(g - ideal) <= best + 1e-9, (v, g, candidates, ideal)
+        exact = [c for c in candidates if abs(c - ideal) == best]
+        assert len(exact) == 1 or g == min(exact)
 
 
 def test_scale_greys_of_wide_thresholds_give_every_value_exactly() -> None:
@@ -169,6 +172,10 @@ def test_scale_thresholds_order(free: float, occupied: float, ok: bool) -> None:
     (0.25, 0.65, "'free_thresh' 0.25 is unsafe: the unknown grey 205 would load as free in Nav2 jazzy"),
     (0.1, 0.19, "'occupied_thresh' 0.19 is unsafe: the unknown grey 205 would load as occupied in Nav2 jazzy"),
     (0.196, 1.0, "'occupied_thresh' 1.0 is unsafe: the occupied grey 0 would load as unknown in Nav2 humble"),
+    # the float32 just below 1/255 (the free grey's occupancy): in jazzy 254 loads as free, but the negated
+    # grey 1 with negate 1 as unknown (x and 1 - x round differently in float32)
+    (0.003921568393707275, 0.65, "'free_thresh' 0.003921568393707275 is unsafe: the free grey 254 would load as "
+                                 "unknown in Nav2 jazzy (negate 1)"),
     (0.5, 0.5, "need 0 <= free_thresh < occupied_thresh <= 1")])
 def test_trinary_thresholds(free: float, occupied: float, message: str | None) -> None:
     if message is None:
