@@ -2,8 +2,8 @@
 
     python bench/end_to_end.py [--reps 5] [--demo] [--rgbd] [--no-carmen] [--floors]
 
-Every row is the median of ``--reps`` whole-process runs timed from outside by ``farm-bench`` (after one
-warm-up run that is not counted), or by ``time.perf_counter`` around ``subprocess.run`` without it; the
+Every row is the median of ``--reps`` whole-process runs (after one warm-up run that is not counted), timed
+by ``time.perf_counter`` around ``subprocess.run``, with the child's CPU time from ``os.times``; the
 CPU seconds (user + system) are printed beside the wall seconds, since on a shared machine the wall time
 says more about the other processes than about this one.
 
@@ -32,8 +32,6 @@ import argparse
 import os
 import platform
 import re
-import shlex
-import shutil
 import statistics
 import subprocess
 import sys
@@ -55,18 +53,6 @@ def whole_process(cmd: list[str], reps: int, env: dict | None = None) -> tuple[f
     """Median (wall, cpu) seconds of ``reps`` whole-process runs of ``cmd`` (after one warm-up run)."""
     env = {**os.environ, **(env or {})}
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: the warm-up writes the .pyc files the runs then read
-    if shutil.which("farm-bench"):
-        res = subprocess.run(["farm-bench", "-n", str(reps), "--timeout", "3600", "--", *cmd], capture_output=True,
-                             text=True, env=env, cwd=ROOT)
-        figures = {}
-        for line in res.stdout.splitlines():
-            m = re.match(r"\s*A (wall|cpu) s\s+\S+\s+(\S+)", line)
-            if m:
-                figures[m.group(1)] = float(m.group(2))  # min, MEDIAN, max
-        if "exit 0 (" not in res.stdout or len(figures) != 2:
-            raise RuntimeError(f"farm-bench: {shlex.join(cmd)} failed or was not understood:\n{res.stdout}\n"
-                               f"{res.stderr}")
-        return figures["wall"], figures["cpu"]
     walls, cpus = [], []
     for i in range(reps + 1):
         before = os.times()

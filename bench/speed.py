@@ -9,7 +9,7 @@ round against its C -O3 kernels (``bench_raycast.impl_c``, called, not copied); 
 over ``--reps`` rounds of project time / C time (< 1: faster than C). Peak memory of each W1 kernel run is
 measured in a child process (the growth of the peak RSS, VmHWM, over the run: the state it allocates and its
 temporaries). End to end: the whole-process
-rows of ``bench/end_to_end.py`` (``farm-bench``, median of ``--reps``, wall and CPU seconds).
+rows of ``bench/end_to_end.py`` (whole processes, median of ``--reps``, wall and CPU seconds).
 """
 
 from __future__ import annotations
