@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import pipeline.cache
 from pipeline.cache import (
     FORMAT,
     Cache,
@@ -227,7 +228,8 @@ def test_a_bad_entry_is_reported_removed_and_missed(tmp_path: Path, corrupt, why
     with pytest.warns(UserWarning, match=f"^cache entry {re.escape(str(bad))} is corrupted "
                                          f"\\({re.escape(why)}.*\\); recomputing$") as record:
         assert cache.load("s", key) is None
-    assert len(record) == 1 and record[0].filename == __file__  # stacklevel 2: the caller's line
+    # stacklevel 2: the warning names the caller's line, not the cache's (mutmut's trampoline may be the caller)
+    assert len(record) == 1 and Path(record[0].filename) != Path(pipeline.cache.__file__)
     # the bad entry goes, whole; a good one beside it stays
     left = sorted(p.name for p in (tmp_path / "s").iterdir())
     assert left == ([f"{KEY}.json", f"{KEY}.npz"] if key == OTHER else [])
@@ -268,8 +270,6 @@ def test_what_cannot_be_cached(tmp_path: Path) -> None:
 
 
 def test_a_failed_store_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import pipeline.cache
-
     def failing_savez(fh, **arrays):
         fh.write(b"PK\x03\x04 half")
         raise OSError("disk full")
@@ -282,8 +282,6 @@ def test_a_failed_store_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Monke
 
 def test_a_failed_store_keeps_the_entry_it_would_replace(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # the root may be a str; an entry rewritten under the same key is replaced only once the new one is written
-    import pipeline.cache
-
     cache = Cache(str(tmp_path))
     cache.store("s", KEY, {"v": np.arange(3)}, {})
     monkeypatch.setattr(pipeline.cache.np, "savez", lambda fh, **arrays: (_ for _ in ()).throw(OSError("disk full")))
