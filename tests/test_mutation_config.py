@@ -106,14 +106,22 @@ EXACT = [
      [(3, "stage 1 'g' (grid.logodds): needs one of the inputs 'scans', 'cloud' but no earlier stage "
           "produces one")]),
     # top level: each setting checked, each problem at its key
-    ("top-level-types", "output_dir: 5\ncache_dir: [1]\nmax_memory: lots\nallow_outside_output: 'yes'\n"
-                        "description: [x]\nstages:\n  - stage: load.synthetic_room\n",
-     [(1, "'output_dir' must be a path (got 5)"), (2, "'cache_dir' must be a path (got [1])"),
-      (3, "'max_memory': expected a size such as 4GB or a number of bytes (got 'lots')"),
-      (4, "'allow_outside_output' must be true or false (got 'yes')"),
-      (5, "'description' must be a string (got list)")]),
+    ("top-level-types", "stages:\n  - stage: load.synthetic_room\noutput_dir: 5\ncache_dir: [1]\nmax_memory: lots\n"
+                        "allow_outside_output: 'yes'\ndescription: [x]\n",
+     [(3, "'output_dir' must be a path (got 5)"), (4, "'cache_dir' must be a path (got [1])"),
+      (5, "'max_memory': expected a size such as 4GB or a number of bytes (got 'lots')"),
+      (6, "'allow_outside_output' must be true or false (got 'yes')"),
+      (7, "'description' must be a string (got list)")]),
     ("stages-missing-is-line-1", "description: no stages\n",
      [(1, "'stages' must be a non-empty list of {stage: ..., params: ...}")]),
+    ("stages-missing-and-an-unknown-key", "description: no stages\nstage: []\n",
+     [(2, "unknown top-level key 'stage' (did you mean 'stages'?)"),
+      (1, "'stages' must be a non-empty list of {stage: ..., params: ...}")]),
+    # every output param is checked, not only a stage's first
+    ("an-output-after-other-params", TO_TERNARY + "  - stage: eval.navigability\n    params:\n      robot_radius: 0.2\n"
+                                     "      image: ../nav.png\n",
+     [(10, "stage 'eval.navigability': param 'image': output {dir}/nav.png is outside output_dir {dir}/out "
+           "(set 'allow_outside_output: true' to allow it)")]),
     # a bad output_dir falls back to 'out'; a bad allow_outside_output to false
     ("bad-output-dir-falls-back-to-out", "output_dir: 5\nallow_outside_output: 1\n" + TO_TERNARY.split("\n", 1)[1]
      + "  - stage: export.png\n    params:\n      path: ../x.png\n",
@@ -179,8 +187,8 @@ def test_output_dir_that_is_a_file_or_inside_one(folder: Path) -> None:
     (folder / "f").write_text("x")
     for out, what in (("f", "is"), ("f/sub", f"is inside {folder / 'f'}, which is")):
         path = folder / "config.yaml"
-        path.write_text(f"output_dir: {out}\nstages:\n  - stage: load.synthetic_room\n")
-        assert problems_of(path) == [f"{path}:1: 'output_dir' {folder / out} {what} a file, not a folder"]
+        path.write_text(f"stages:\n  - stage: load.synthetic_room\noutput_dir: {out}\n")
+        assert problems_of(path) == [f"{path}:3: 'output_dir' {folder / out} {what} a file, not a folder"]
 
 
 # -- the validated config ------------------------------------------------------------------------------

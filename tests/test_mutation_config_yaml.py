@@ -45,8 +45,12 @@ def test_depth_bound_is_max_depth_levels() -> None:
         yaml_load("a: 1\nb: " + _nested(65))
     assert info.value.problem == "nested deeper than 64 levels"
     assert info.value.problem_mark.line == 1  # the line of the too-deep node (0-based)
-    # the depth counter goes back down: many shallow siblings are fine
+    # the depth counter goes back down by one level per node: many shallow siblings are fine, and a node
+    # after a sibling's subtree is as deep as its parent says
     assert len(yaml_load("[" + ", ".join([_nested(60)] * 5) + "]")) == 5
+    assert yaml_load("[[x, " + _nested(62) + "]]") is not None
+    with pytest.raises(ConfigYAMLError, match="nested deeper than 64 levels"):
+        yaml_load("[[x, " + _nested(63) + "]]")
 
 
 def test_duplicate_keys_name_both_lines() -> None:
@@ -57,6 +61,10 @@ def test_duplicate_keys_name_both_lines() -> None:
     # the same text under different tags, and merge keys, are not duplicates
     assert yaml_load("1: x\n'1': y\n") == {1: "x", "1": "y"}
     assert yaml_load("base: &b {x: 1}\nc:\n  <<: *b\n  y: 2\n") == {"base": {"x": 1}, "c": {"x": 1, "y": 2}}
+    # merge keys are not compared, wherever they are in the mapping
+    assert yaml_load("a: &a {x: 1}\nb: &b {y: 2}\nc:\n  <<: *a\n  <<: *b\n")["c"] == {"y": 2}
+    with pytest.raises(ConfigYAMLError, match=r"duplicate key 'z' \(first on line 4, again on line 5\)"):
+        yaml_load("a: &a {x: 1}\nc:\n  <<: *a\n  z: 1\n  z: 2\n")
     # only keys of one mapping are compared
     assert yaml_load("a: {k: 1}\nb: {k: 2}\n") == {"a": {"k": 1}, "b": {"k": 2}}
 
@@ -96,6 +104,7 @@ def test_lines_of_keys_items_and_aliases() -> None:
     assert _Lines(None).get("a") is None
     assert _Lines("a: [").get("a") is None  # not YAML: no lines
     assert _Lines("").get("a") is None  # an empty document
+    assert _Lines("a: 1\na: 2\n").lines == {}  # the config loader's refusals: no index either
 
 
 def _write(path: Path, data: bytes) -> Path:
