@@ -118,9 +118,14 @@ def test_read_config_file_errors_name_the_file_and_line(tmp_path: Path) -> None:
          "{p}:3: invalid YAML: mapping values are not allowed here"),
         (_write(tmp_path / "dup.yaml", b"stages: []\nstages: []\n"),
          "{p}:2: invalid YAML: duplicate key 'stages' (first on line 1, again on line 2)"),
+        # the problem, not the context PyYAML puts first ("while parsing a flow mapping")
+        (_write(tmp_path / "flow.yaml", b"stages: []\na: {b: 1\n"),
+         "{p}:3: invalid YAML: expected ',' or '}}', but got '<stream end>'"),
         (_write(tmp_path / "list.yaml", b"- a\n"), "{p}:1: a config must be a mapping with a 'stages' list"),
         (_write(tmp_path / "latin1.yaml", b"a: 1\nb: 2\nc: caf\xe9\n"),
          "{p}:3: not UTF-8 text (byte 0xe9); save the config as UTF-8"),
+        (_write(tmp_path / "latin1b.yaml", b"\nc: caf\xe9\n"),
+         "{p}:2: not UTF-8 text (byte 0xe9); save the config as UTF-8"),
         (tmp_path, "{p}: is a folder, not a config file"),
         (tmp_path / "none.yaml", "{p}: config file not found"),
         (tmp_path / "list.yaml" / "x.yaml", "{p}: cannot read config: Not a directory"),
@@ -159,3 +164,15 @@ def test_yaml_errors_without_a_mark_name_the_file(tmp_path: Path, monkeypatch) -
     with pytest.raises(ConfigError) as info:
         read_config_file(path)
     assert str(info.value) == f"{path}: invalid YAML: something went wrong"
+
+
+def test_recursion_error_is_one_line(tmp_path: Path, monkeypatch) -> None:
+    # a safety net behind the depth bound
+    def fail(text):
+        raise RecursionError
+
+    monkeypatch.setattr(cy, "yaml_load", fail)
+    path = _write(tmp_path / "c.yaml", b"stages: []\n")
+    with pytest.raises(ConfigError) as info:
+        read_config_file(path)
+    assert str(info.value) == f"{path}: invalid YAML: nested too deep"
