@@ -266,7 +266,7 @@ def test_what_cannot_be_cached(tmp_path: Path) -> None:
         cache.store("s", KEY, {"v": ProbabilityGrid(_grid().geometry, np.array([None]))}, {})
     with pytest.raises(TypeError, match="not JSON serializable"):
         cache.store("s", KEY, {"v": {1, 2}}, {})
-    assert not (tmp_path / "s" / f"{KEY}.json").exists()
+    assert not (tmp_path / "s").exists()  # refused before anything is written, not half an entry
 
 
 def test_a_failed_store_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
