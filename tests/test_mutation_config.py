@@ -247,6 +247,14 @@ def test_validate_config_checks_files_by_default(folder: Path) -> None:
     assert validate_config(data, base_dir=folder, check_files=False).stages[0].params.cloud == str(folder / "t.txt")
 
 
+def test_load_config_can_skip_the_file_checks(folder: Path) -> None:
+    path = folder / "config.yaml"
+    path.write_text("stages:\n  - stage: load.orbslam\n    params: {trajectory: missing.txt, cloud: t.txt}\n")
+    assert load_config(path, check_files=False).stages[0].params.trajectory == str(folder / "missing.txt")
+    assert problems_of(path) == [f"{path}:3: stage 1 'load.orbslam': param 'trajectory': input file not found: "
+                                 f"{folder / 'missing.txt'}"]
+
+
 def test_where_a_problem_is_without_a_line(folder: Path) -> None:
     data = {"stages": [{"stage": "grid.countrs"}]}
     # a named source without its text: no line number
