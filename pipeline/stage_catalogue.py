@@ -48,6 +48,9 @@ def sources_fingerprint() -> str:
     return f"{crc:08x}"
 
 
+_PATH_DISTRIBUTION_FINDERS = ("_frozen_importlib_external", "importlib._bootstrap_external", "importlib_metadata")
+
+
 def plugins_may_be_installed() -> bool:
     """True unless no distribution on ``sys.path`` can declare a ``cloudgrid.stages`` entry point.
 
@@ -56,8 +59,8 @@ def plugins_may_be_installed() -> bool:
     path, a finder of distributions other than the standard one) counts as a possible plug-in.
     """
     for finder in sys.meta_path:
-        if hasattr(finder, "find_distributions") and finder.__module__ not in ("_frozen_importlib_external",
-                                                                                 "importlib._bootstrap_external"):
+        # the importlib_metadata backport (imported by dask, among others) reads the same dist-info folders
+        if hasattr(finder, "find_distributions") and finder.__module__ not in _PATH_DISTRIBUTION_FINDERS:
             return True
     for entry in sys.path:
         folder = entry or "."

@@ -182,3 +182,13 @@ def test_the_catalogue_is_shipped():
     package_data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     assert "*.json" in package_data["pipeline"]
     assert os.path.getsize(stage_catalogue.CATALOGUE) > 10_000
+
+
+@pytest.mark.parametrize("module, seen", [("importlib_metadata", False), ("some_zip_distributions", True)])
+def test_a_distribution_finder_counts_unless_it_reads_the_path(monkeypatch, module, seen):
+    """The importlib_metadata backport (dask imports it) reads the same dist-info folders as the standard
+    finder, so it hides no plug-in; a finder of anything else might, and sends ``stages`` to the live build."""
+    finder = type("Finder", (), {"__module__": module, "find_distributions": staticmethod(lambda *a, **k: iter(()))})
+    monkeypatch.setattr(sys, "meta_path", [f for f in sys.meta_path if not hasattr(f, "find_distributions")
+                                           or f.__module__.startswith("_frozen")] + [finder()])
+    assert stage_catalogue.plugins_may_be_installed() is seen
