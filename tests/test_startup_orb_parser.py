@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from stages.errors import InputFileError
-from stages.io.orbslam import parse_plain_table, read_orbslam_map_points
-from stages.io.text import parse_ragged
+from stages.io.orbslam import read_orbslam_map_points
+from stages.io.text import parse_plain_table, parse_ragged
 
 
 def _same(data: bytes) -> tuple:

@@ -14,7 +14,7 @@ from ..model import OBSTACLE, PointMap, sort_observations
 from ..progress import ProgressCallback
 from ..transform.visibility import frustum_visibility
 from .pointcloud import read_point_cloud
-from .text import parse_ragged, read_bytes, refuse_cut_tail
+from .text import parse_plain_table, read_bytes, refuse_cut_tail
 from .trajectory import match_timestamps, read_trajectory
 
 
@@ -75,58 +75,6 @@ def read_orbslam_map_points(path: str | Path) -> tuple[np.ndarray, np.ndarray, n
         k = int(obs_point[np.flatnonzero(~np.isfinite(obs_time))[0]])
         raise InputFileError(path, "non-finite keyframe timestamp", int(lines[k]))
     return points, obs_point, obs_time, lines
-
-
-#: the bytes of a table of plain decimal numbers (digits, sign, point, exponent) and ASCII whitespace
-_PLAIN = b"0123456789+-.eE \t\n\r\x0b\x0c"
-
-
-def parse_plain_table(data: bytes, path: str | Path = "<bytes>") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    r""":func:`~stages.io.text.parse_ragged`, faster on a table of plain decimal numbers; the same result.
-
-    The numbers are parsed in one C pass (``np.fromstring``, correctly rounded like ``float``) and each
-    token's line found by a binary search among the newlines. Anything else (a comment, a word, ``nan``, a
-    token that is not one number) goes to :func:`~stages.io.text.parse_ragged`, which names the bad line.
-
-    Parameters
-    ----------
-    data : bytes
-        The table's text.
-    path : str or Path
-        Names the data in errors.
-
-    Returns
-    -------
-    values, counts, line_numbers : ndarray
-        As :func:`~stages.io.text.read_ragged_table`.
-
-    Examples
-    --------
-    >>> values, counts, lines = parse_plain_table(b"1 2.5 -3e2\n\n4\n")
-    >>> values.tolist(), counts.tolist(), lines.tolist()
-    ([1.0, 2.5, -300.0, 4.0], [3, 1], [1, 3])
-    """
-    if data.translate(None, _PLAIN):  # a byte of anything else
-        return parse_ragged(data, path)
-    buf = np.frombuffer(data, np.uint8)
-    is_space = buf <= 0x20  # of the bytes left, the whitespace ones
-    starts = ~is_space
-    starts[1:] &= is_space[:-1]
-    start_pos = np.flatnonzero(starts)
-    if start_pos.size == 0:
-        return np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
-    try:
-        with warnings.catch_warnings():  # (NumPy < 2.3 warns, and stops, where NumPy 2.3+ raises)
-            warnings.simplefilter("error", DeprecationWarning)
-            values = np.fromstring(data, dtype=np.float64, sep=" ")  # any whitespace separates
-    except (ValueError, DeprecationWarning):
-        values = None
-    if values is None or values.size != start_pos.size:  # a token that is not exactly one number
-        return parse_ragged(data, path)
-    token_line = np.searchsorted(np.flatnonzero(buf == 0x0A), start_pos)  # newlines before each token
-    first = np.flatnonzero(np.concatenate([[True], token_line[1:] != token_line[:-1]]))
-    counts = np.diff(np.append(first, token_line.size))
-    return values, counts.astype(np.int64), token_line[first].astype(np.int64) + 1
 
 
 def load_orbslam_dump(trajectory: str | Path, map_points: str | Path, *, trajectory_format: str = "auto",

@@ -202,12 +202,12 @@ def _plain_vertices(data: bytes, path: str | Path) -> np.ndarray | None:
     """The vertices of an OBJ made only of ``v x y z`` lines of plain numbers, each ended by a newline (an
     ORB-SLAM3 map point dump), in one pass; None for anything else (the general reader decides).
     """
-    from .orbslam import _PLAIN, parse_plain_table
+    from .text import PLAIN_NUMBER_BYTES, parse_plain_table
 
     if not data.startswith(b"v ") or not data.endswith(b"\n") or data.count(b"\nv ") != data.count(b"\n") - 1:
         return None
     payload = data.replace(b"v ", b"  ")
-    if payload.translate(None, _PLAIN):
+    if payload.translate(None, PLAIN_NUMBER_BYTES):
         return None
     values, counts, lines = parse_plain_table(payload, path)
     if len(counts) != data.count(b"\n") or (counts != 3).any():

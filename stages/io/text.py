@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import gzip
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -272,3 +273,55 @@ def read_fixed_table(path: str | Path, n_columns: int | tuple[int, ...], what: s
         raise InputFileError(path, f"non-finite value (NaN or inf) in {what}", int(lines[k]))
     refuse_cut_tail(data, path, int(lines[-1]))
     return rows, lines
+
+
+#: the bytes of a table of plain decimal numbers (digits, sign, point, exponent) and ASCII whitespace
+PLAIN_NUMBER_BYTES = b"0123456789+-.eE \t\n\r\x0b\x0c"
+
+
+def parse_plain_table(data: bytes, path: str | Path = "<bytes>") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    r""":func:`parse_ragged`, faster on a table of plain decimal numbers; the same result.
+
+    The numbers are parsed in one C pass (``np.fromstring``, correctly rounded like ``float``) and each
+    token's line found by a binary search among the newlines. Anything else (a comment, a word, ``nan``, a
+    token that is not one number) goes to :func:`parse_ragged`, which names the bad line.
+
+    Parameters
+    ----------
+    data : bytes
+        The table's text.
+    path : str or Path
+        Names the data in errors.
+
+    Returns
+    -------
+    values, counts, line_numbers : ndarray
+        As :func:`read_ragged_table`.
+
+    Examples
+    --------
+    >>> values, counts, lines = parse_plain_table(b"1 2.5 -3e2\n\n4\n")
+    >>> values.tolist(), counts.tolist(), lines.tolist()
+    ([1.0, 2.5, -300.0, 4.0], [3, 1], [1, 3])
+    """
+    if data.translate(None, PLAIN_NUMBER_BYTES):  # a byte of anything else
+        return parse_ragged(data, path)
+    buf = np.frombuffer(data, np.uint8)
+    is_space = buf <= 0x20  # of the bytes left, the whitespace ones
+    starts = ~is_space
+    starts[1:] &= is_space[:-1]
+    start_pos = np.flatnonzero(starts)
+    if start_pos.size == 0:
+        return np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    try:
+        with warnings.catch_warnings():  # (NumPy < 2.3 warns, and stops, where NumPy 2.3+ raises)
+            warnings.simplefilter("error", DeprecationWarning)
+            values = np.fromstring(data, dtype=np.float64, sep=" ")  # any whitespace separates
+    except (ValueError, DeprecationWarning):
+        values = None
+    if values is None or values.size != start_pos.size:  # a token that is not exactly one number
+        return parse_ragged(data, path)
+    token_line = np.searchsorted(np.flatnonzero(buf == 0x0A), start_pos)  # newlines before each token
+    first = np.flatnonzero(np.concatenate([[True], token_line[1:] != token_line[:-1]]))
+    counts = np.diff(np.append(first, token_line.size))
+    return values, counts.astype(np.int64), token_line[first].astype(np.int64) + 1
