@@ -12,6 +12,7 @@ import pytest
 
 from stages.grid import END_VISIT, RAY_HIT, RAY_PASS, cast_counters
 from stages.grid._counter_bands import _band_steps
+from stages.grid._counter_kernels import cast_frames_parallel
 from stages.grid.logodds_state import _row_bands
 from tests.test_grid import _kernel_inputs, reference_counters
 
@@ -35,8 +36,9 @@ def test_row_bands_count_exactly_what_one_thread_counts(seed):
         inputs = _kernel_inputs(origins, rays)
         ref_visit, ref_occupied = reference_counters(origins, rays, w, h, False)
         for threads in (2, 3):
-            visit, occupied = cast_counters(*inputs, width=w, height=h, local=False, threads=threads)
-            assert np.array_equal(visit, ref_visit) and np.array_equal(occupied, ref_occupied), (w, h, threads)
+            for row_bands in (None, True, False):  # the default rule, and either scheme
+                visit, occupied = cast_frames_parallel(*inputs, w, h, False, threads, row_bands=row_bands)
+                assert np.array_equal(visit, ref_visit) and np.array_equal(occupied, ref_occupied), (w, h, threads)
 
 
 def test_a_fan_of_long_rays_across_every_band_edge():
@@ -75,7 +77,19 @@ def test_bands_split_the_rows_and_the_counts_carry_past_65535():
     ends = np.tile([[2, 9]], (n, 1))
     bounds = _row_bands(origins, np.array([0, n]), ends, 0, 10, 2)
     assert bounds[0] == 0 and bounds[-1] == 10 and len(bounds) == 3 and 0 < bounds[1] < 10
-    visit, occupied = cast_counters(origins, np.array([0, n]), ends, np.zeros(n, np.uint8), width=3, height=10,
-                                    local=False, threads=2)
+    visit, occupied = cast_frames_parallel(origins, np.array([0, n]), ends, np.zeros(n, np.uint8), 3, 10, False, 2,
+                                           row_bands=True)
     one, _ = reference_counters([(1, 0)], [[(2, 9, RAY_HIT)]], 3, 10, False)
     assert np.array_equal(visit, one * n) and occupied[9, 2] == n and occupied.sum() == n
+
+
+def test_many_rays_on_a_small_grid_count_alike_in_either_scheme():
+    # more rays than cells (the W2 case, where the default takes per-thread counters): both schemes agree
+    origins = np.array([[0, 0], [3, 3]])
+    ends = np.tile([[3, 0], [0, 3]], (20, 1))
+    kinds = np.zeros(len(ends), np.uint8)
+    indptr = np.array([0, 20, 40])
+    one = cast_frames_parallel(origins, indptr, ends, kinds, 4, 4, False, 1)
+    for row_bands in (None, True, False):
+        two = cast_frames_parallel(origins, indptr, ends, kinds, 4, 4, False, 2, row_bands=row_bands)
+        assert all(np.array_equal(a, b) for a, b in zip(one, two, strict=True))

@@ -366,13 +366,18 @@ class CounterBuffers:
 
 
 def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, height: int, local: bool,
-                         n_chunks: int) -> tuple[np.ndarray, np.ndarray]:
+                         n_chunks: int, row_bands: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Cast all frames on ``n_chunks`` threads (local counters: contiguous chunks of frames with their own
     buffers, summed; global counters: row bands of one set of buffers, :mod:`stages.grid._counter_bands`).
 
+    ``row_bands`` (global counters) picks the scheme; by default bands when there are no more rays than
+    grid cells. Each band's thread walks every ray, so with many short rays on a small grid (W2: 3 rays
+    a cell) the per-ray set-up outweighs the per-thread buffers and their sum that bands save (W1: 0.16).
     Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom.
     """
-    if local or n_chunks == 1 or height < 2 * n_chunks:
+    if row_bands is None:
+        row_bands = len(end_cells) <= width * height
+    if local or n_chunks == 1 or height < 2 * n_chunks or not row_bands:
         buffers = CounterBuffers(width, height, local, chunks=n_chunks)
         buffers.cast_parallel(origin_cells, indptr, end_cells, end_kind)
         return buffers.counters(copy=False)
