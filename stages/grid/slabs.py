@@ -255,18 +255,24 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
         As :func:`~stages.grid.map_logodds`, per cell its most occupied observed slab.
     report : dict
         As :func:`~stages.grid.map_logodds`, and ``slabs``.
+
+    Examples
+    --------
+    A camera 1 m up in cell 0 sees a point 0.4 m up in cell 3 (band 0.2 … 0.6 m, two slabs): the segment
+    enters the band in cell 2, so only cells 2 and 3 are updated, in the upper slab, free and occupied:
+
+    >>> cloud = PointMap(np.zeros(1), np.array([[0.5, 0.5, 1.0]]), np.eye(3)[None], np.array([[3.5, 0.5, 0.4]]),
+    ...                  np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.int32))
+    >>> logodds, observed, report = map_logodds_slabs(cloud, GridGeometry(0.0, 0.0, 1.0, 4, 1), z_lo=0.2,
+    ...                                               z_hi=0.6, n_slabs=2, alpha=0.0, threads=1)
+    >>> logodds[0].tolist(), observed[0].tolist(), report["occupied_updates"], report["free_updates"]
+    ([0.0, 0.0, -1.0, 1.0], [False, False, True, True], 1, 1)
     """
     _check(geometry, z_lo, z_hi, n_slabs)
     clear = z_max if clear_range is None else clear_range
     lanes = default_threads() if threads is None else max(1, int(threads))
     beams = _cloud_beams_3d(cloud, z_max=z_max, clear_range=clear)
-    order = np.argsort(beams["frame"], kind="stable")
-    frame, end, kind = beams["frame"][order], beams["end"][order], beams["kind"][order]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(frame, minlength=cloud.n_frames))]).astype(np.int64)
-    origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
-    origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
-    end_cells = np.ascontiguousarray(geometry.cell_of(end[:, :2]), np.int64)
-    end_cont = np.ascontiguousarray(_continuous(geometry, end))
+    indptr, origin, origin_cont, end_cells, end_cont, kind = _beams_by_frame(cloud, geometry, beams)
     size = geometry.width * geometry.height * n_slabs
     logodds = np.full(size, l0, np.float64)
     stamp = np.full(size, -1, np.int32)
@@ -283,11 +289,8 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
                                     float(alpha / 2 / geometry.resolution), float(l_min), float(l_max),
                                     float(z_lo), float(z_hi), int(n_slabs), bool(ground_end),
                                     max(1, min(lanes, int(f1 - f0))))
-        n_occ += int(o)
-        n_free += int(fr)
-    shape = (*geometry.shape, n_slabs)  # the kernel's cell-major layout → (n_slabs, H, W)
-    slab_lo = np.ascontiguousarray(np.moveaxis(logodds.reshape(shape), 2, 0))
-    slab_seen = np.ascontiguousarray(np.moveaxis((stamp >= 0).reshape(shape), 2, 0))
+        n_occ, n_free = n_occ + int(o), n_free + int(fr)
+    slab_lo, slab_seen = _per_slab(logodds, stamp >= 0, geometry, n_slabs)
     lo2, observed = ((slab_lo, slab_seen) if per_slab
                      else column_logodds(slab_lo, slab_seen, require_bottom=require_bottom, l0=l0))
     report = {"frames": int(cloud.n_frames), **beams["counts"], "slabs": int(n_slabs), "occupied_updates": n_occ,
@@ -295,3 +298,25 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
               "grid": f"{geometry.width}x{geometry.height}",
               "fps": round(cloud.n_frames / max(time.perf_counter() - start, 1e-9), 1)}
     return lo2, observed, report
+
+
+def _beams_by_frame(cloud: PointMap, geometry: GridGeometry, beams: dict) -> tuple[np.ndarray, ...]:
+    """The slab kernel's inputs: the beams sorted by frame (stable), each frame's slice ``indptr``, the
+    sensors' and the ends' cells and continuous grid coordinates, and the beams' kinds.
+    """
+    order = np.argsort(beams["frame"], kind="stable")
+    frame, end, kind = beams["frame"][order], beams["end"][order], beams["kind"][order]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(frame, minlength=cloud.n_frames))]).astype(np.int64)
+    origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
+    origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
+    end_cells = np.ascontiguousarray(geometry.cell_of(end[:, :2]), np.int64)
+    end_cont = np.ascontiguousarray(_continuous(geometry, end))
+    return indptr, origin, origin_cont, end_cells, end_cont, kind
+
+
+def _per_slab(logodds: np.ndarray, seen: np.ndarray, geometry: GridGeometry, n_slabs: int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's cell-major ``(H * W * n_slabs,)`` state as ``(n_slabs, H, W)`` arrays."""
+    shape = (*geometry.shape, n_slabs)
+    return (np.ascontiguousarray(np.moveaxis(logodds.reshape(shape), 2, 0)),
+            np.ascontiguousarray(np.moveaxis(seen.reshape(shape), 2, 0)))

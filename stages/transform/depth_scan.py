@@ -54,7 +54,7 @@ def _frame_points(frames: DepthFrames, f: int, pixel_stride: int) -> np.ndarray:
     return pts
 
 
-def _band_scans(frames: DepthFrames, *, min_obstacle_height: float, max_obstacle_height: float,
+def _band_scans(frames: DepthFrames, *, min_obstacle_height: float | None, max_obstacle_height: float | None,
                 height_reference: str, floor_height: float | None, pixel_stride: int, beams: tuple,
                 ranges: dict, progress: ProgressCallback | None) -> tuple[LaserScans, dict]:
     """Run the band method: a level scan per frame of the points in the height band.
@@ -62,6 +62,10 @@ def _band_scans(frames: DepthFrames, *, min_obstacle_height: float, max_obstacle
     ``beams`` is ``(angle_min, angle_max, angle_increment)``, ``ranges`` the keywords of
     :func:`points_to_band_ranges` about ranges.
     """
+    if min_obstacle_height is None or max_obstacle_height is None:
+        raise ValueError("method 'band' needs 'min_obstacle_height' and 'max_obstacle_height'")
+    if height_reference not in ("sensor", "floor", "map"):
+        raise ValueError(f"height_reference must be 'sensor', 'floor' or 'map' (got {height_reference!r})")
     n = frames.n_frames
     lo, hi, inc = beams
     yaw = camera_yaw(frames.frame_rotation)
@@ -134,6 +138,16 @@ def depth_to_scans(frames: DepthFrames, *, method: str = "rows", scan_height: in
     report : dict
         ``scans``, ``beams``, beams with a return (``returns``), ``no_return`` and ``invalid`` beams,
         ``fps``; band, floor: the estimated ``floor_height``.
+
+    Examples
+    --------
+    Rows: a 1 × 3 image 2 m deep, ``fx`` 1 px: the side pixels look 45° out, so their beams are 2√2 m:
+
+    >>> frames = DepthFrames(np.zeros(1), np.zeros((1, 3)), np.eye(3)[None], np.full((1, 1, 3), 2000, np.uint16),
+    ...                      1000.0, 1.0, 1.0, 1.0, 0.0)
+    >>> scans, report = depth_to_scans(frames)
+    >>> scans.ranges.astype(float).round(6).tolist(), report["returns"]
+    ([[2.828427, 2.0, 2.828427]], 3)
     """
     start = time.perf_counter()
     if not frames.has_images:
@@ -144,22 +158,26 @@ def depth_to_scans(frames: DepthFrames, *, method: str = "rows", scan_height: in
         scans = _row_scans(frames, scan_height=scan_height, range_min=range_min, range_max=range_max,
                            far_as_no_return=far_as_no_return, progress=progress)
     elif method == "band":
-        if min_obstacle_height is None or max_obstacle_height is None:
-            raise ValueError("method 'band' needs 'min_obstacle_height' and 'max_obstacle_height'")
-        if height_reference not in ("sensor", "floor", "map"):
-            raise ValueError(f"height_reference must be 'sensor', 'floor' or 'map' (got {height_reference!r})")
-        a_min, a_inc, _ = depth_image_scan_geometry(w, frames.fx, frames.cx)
-        beams = (a_min if angle_min is None else angle_min,
-                 a_min + a_inc * (w - 1) if angle_max is None else angle_max,
-                 a_inc if angle_increment is None else angle_increment)
         ranges = {"range_min": range_min, "range_max": range_max, "far_as_no_return": far_as_no_return,
                   "empty_as_no_return": empty_as_no_return}
         scans, report = _band_scans(frames, min_obstacle_height=min_obstacle_height,
                                     max_obstacle_height=max_obstacle_height, height_reference=height_reference,
-                                    floor_height=floor_height, pixel_stride=pixel_stride, beams=beams,
+                                    floor_height=floor_height, pixel_stride=pixel_stride,
+                                    beams=_band_beams(frames, w, angle_min, angle_max, angle_increment),
                                     ranges=ranges, progress=progress)
     else:
         raise ValueError(f"method must be 'rows' or 'band' (got {method!r})")
     report.update(beam_report(scans))
     report["fps"] = round(n / max(time.perf_counter() - start, 1e-9), 1)
     return scans, report
+
+
+def _band_beams(frames: DepthFrames, width: int, angle_min: float | None, angle_max: float | None,
+                angle_increment: float | None) -> tuple[float, float, float]:
+    """The band scan's ``(angle_min, angle_max, angle_increment)``, radians: the given ones, else the
+    camera's field of view as in the rows method.
+    """
+    a_min, a_inc, _ = depth_image_scan_geometry(width, frames.fx, frames.cx)
+    return (a_min if angle_min is None else angle_min,
+            a_min + a_inc * (width - 1) if angle_max is None else angle_max,
+            a_inc if angle_increment is None else angle_increment)
