@@ -241,3 +241,24 @@ def test_maps_that_do_not_overlap_say_where_each_lies() -> None:
         compare_maps(far, _grid(REF, origin=(1.0, 5.0), frame_xy=traj + [1.0, 5.0]), align="similarity",
                      estimate_scale=False)
     assert str(info.value) == f"the aligned maps do not overlap ({box})"
+
+
+def test_f1_within_is_zero_when_the_map_has_obstacles_only_where_the_reference_is_unknown() -> None:
+    # documented: undefined ratios are NaN, and F1 is 0 when either map has an obstacle. The map's one
+    # obstacle lies on a cell the reference does not know (precision NaN) beside the reference's obstacle
+    # (recall 1): F1 is 0, not the NaN the harmonic mean of NaN and 1 would give
+    ref = np.array([[OCCUPIED, UNKNOWN]], np.int8)
+    m = safety_metrics(np.array([[UNKNOWN, OCCUPIED]], np.int8), ref, tolerance=1)
+    assert math.isnan(m["precision_within"]) and m["recall_within"] == 1.0 and m["f1_within"] == 0.0
+
+
+def test_the_default_tolerance_is_one_cell() -> None:
+    # documented default k = 1: an obstacle two cells from the reference's is not found, one cell is
+    ref = np.array([[OCCUPIED, FREE, FREE, FREE]], np.int8)
+    two_off = np.array([[FREE, FREE, OCCUPIED, FREE]], np.int8)
+    one_off = np.array([[FREE, OCCUPIED, FREE, FREE]], np.int8)
+    assert safety_metrics(two_off, ref)["within_cells"] == 1
+    assert safety_metrics(two_off, ref)["precision_within"] == 0.0
+    assert safety_metrics(one_off, ref)["precision_within"] == 1.0
+    scores = compare_maps(_grid(two_off), _grid(ref)).metrics
+    assert scores["within_cells"] == 1 and scores["f1_within"] == 0.0
