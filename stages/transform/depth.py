@@ -319,6 +319,19 @@ def load_rgbd(sequence: RgbdSequence, *, fx: float, fy: float, cx: float, cy: fl
     report : dict
         ``frames``, ``points``, ``invalid_depth`` and ``truncated_depth`` (pixels dropped), ``fps``
         (frames per second of this step), and the band's ``floor_height`` and class counts.
+
+    Examples
+    --------
+    One 2 × 2 frame 1 m deep (16-bit PNG, millimetres) from a camera at the origin, ``fx`` 1 px:
+
+    >>> import tempfile, cv2
+    >>> from ..io.rgbd import RgbdSequence
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     _ = cv2.imwrite(f"{tmp}/0.png", np.full((2, 2), 1000, np.uint16))
+    ...     seq = RgbdSequence((f"{tmp}/0.png",), np.zeros(1), np.zeros((1, 3)), np.eye(3)[None])
+    ...     cloud, depth, report = load_rgbd(seq, fx=1.0, fy=1.0, cx=0.5, cy=0.5, depth_scale=1000.0, threads=1)
+    >>> cloud.points.tolist(), report["points"]
+    ([[-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [-0.5, 0.5, 1.0], [0.5, 0.5, 1.0]], 4)
     """
     start = time.perf_counter()
     n = len(sequence.depth_paths)
@@ -334,18 +347,24 @@ def load_rgbd(sequence: RgbdSequence, *, fx: float, fy: float, cx: float, cy: fl
     obs_frame = np.repeat(np.arange(n, dtype=np.int32), counts)
     report = {"frames": n, "points": int(len(pts)), "invalid_depth": int(sum(r[1] for r in results)),
               "truncated_depth": int(sum(r[2] for r in results))}
-    classes = np.full(len(pts), OBSTACLE, np.uint8)
-    if min_obstacle_height is not None and max_obstacle_height is not None and len(pts):
-        sensor_z = positions[obs_frame, 2] if height_reference == "sensor" else None
-        classes, band = _points_band(pts, sensor_z, min_obstacle_height=min_obstacle_height,
-                                     max_obstacle_height=max_obstacle_height, height_reference=height_reference,
-                                     floor_height=floor_height)
-        report.update(band)
-    times = sequence.times.astype(np.float64)
-    cloud = PointMap(times, positions, rotations, pts, classes, obs_frame,
+    classes, band = _band_classes(pts, positions[obs_frame, 2], (min_obstacle_height, max_obstacle_height),
+                                  height_reference, floor_height)
+    report.update(band)
+    cloud = PointMap(sequence.times.astype(np.float64), positions, rotations, pts, classes, obs_frame,
                      np.arange(len(pts), dtype=np.int32), up="+z", units="m")
     images = np.stack([r[3] for r in results]) if keep_depth else np.zeros((n, 0, 0), first.dtype)
     depth = DepthFrames(sequence.times.astype(np.float64), positions, rotations, images, float(depth_scale),
                         float(fx), float(fy), float(cx), float(cy))
     report["fps"] = round(n / max(time.perf_counter() - start, 1e-9), 1)
     return cloud, depth, report
+
+
+def _band_classes(pts: np.ndarray, sensor_z: np.ndarray, band: tuple[float | None, float | None],
+                  height_reference: str, floor_height: float | None) -> tuple[np.ndarray, dict]:
+    """The points' classes in the height band ``(min, max)`` (metres), and the band's report; every
+    point an OBSTACLE when the band is not given.
+    """
+    if band[0] is None or band[1] is None or not len(pts):
+        return np.full(len(pts), OBSTACLE, np.uint8), {}
+    return _points_band(pts, sensor_z if height_reference == "sensor" else None, min_obstacle_height=band[0],
+                        max_obstacle_height=band[1], height_reference=height_reference, floor_height=floor_height)
