@@ -167,6 +167,20 @@ def _cloud_beams_3d(cloud: PointMap, *, z_max: float, clear_range: float) -> dic
     return {"frame": frame[keep], "end": end[keep], "kind": kind[keep], "counts": counts}
 
 
+def _beams_by_frame(cloud: PointMap, geometry: GridGeometry, beams: dict) -> tuple[np.ndarray, ...]:
+    """The log-odds kernels' inputs: the beams sorted by frame (stable), each frame's slice ``indptr``, the
+    sensors' and the ends' cells and continuous grid coordinates, and the beams' kinds.
+    """
+    order = np.argsort(beams["frame"], kind="stable")
+    frame, end, kind = beams["frame"][order], beams["end"][order], beams["kind"][order]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(frame, minlength=cloud.n_frames))]).astype(np.int64)
+    origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
+    origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
+    end_cells = np.ascontiguousarray(geometry.cell_of(end[:, :2]), np.int64)
+    end_cont = np.ascontiguousarray(_continuous(geometry, end))
+    return indptr, origin, origin_cont, end_cells, end_cont, kind
+
+
 def map_logodds_band(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z_hi: float, l_occ: float = 1.0,
                      l_free: float = -1.0, l0: float = 0.0, alpha: float = 0.1, z_max: float = 6.0,
                      clear_range: float | None = None, l_min: float = -2.0, l_max: float = 3.5,
@@ -206,13 +220,7 @@ def map_logodds_band(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z_
     """
     clear = z_max if clear_range is None else clear_range
     beams = _cloud_beams_3d(cloud, z_max=z_max, clear_range=clear)
-    order = np.argsort(beams["frame"], kind="stable")
-    frame, end, kind = beams["frame"][order], beams["end"][order], beams["kind"][order]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(frame, minlength=cloud.n_frames))]).astype(np.int64)
-    origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
-    origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
-    end_cells = np.ascontiguousarray(geometry.cell_of(end[:, :2]), np.int64)
-    end_cont = np.ascontiguousarray(_continuous(geometry, end))
+    indptr, origin, origin_cont, end_cells, end_cont, kind = _beams_by_frame(cloud, geometry, beams)
     logodds, stamp, _ = new_state(geometry, l0)
     n_occ = n_free = 0
     start = time.perf_counter()

@@ -22,7 +22,7 @@ from ..model import GROUND, IGNORED, CounterGrid, GridGeometry, PointMap
 from ..progress import ProgressCallback, tracked
 from ._counter_kernels import END_VISIT, RAY_HIT, RAY_PASS
 from ._slab_kernels import slab_cast_parallel, slab_logodds_kernel
-from .band import _cloud_beams_3d, _continuous
+from .band import _beams_by_frame, _cloud_beams_3d, _continuous
 from .counters import default_threads
 from .geometry import MAX_CELLS
 
@@ -298,20 +298,6 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
               "grid": f"{geometry.width}x{geometry.height}",
               "fps": round(cloud.n_frames / max(time.perf_counter() - start, 1e-9), 1)}
     return lo2, observed, report
-
-
-def _beams_by_frame(cloud: PointMap, geometry: GridGeometry, beams: dict) -> tuple[np.ndarray, ...]:
-    """The slab kernel's inputs: the beams sorted by frame (stable), each frame's slice ``indptr``, the
-    sensors' and the ends' cells and continuous grid coordinates, and the beams' kinds.
-    """
-    order = np.argsort(beams["frame"], kind="stable")
-    frame, end, kind = beams["frame"][order], beams["end"][order], beams["kind"][order]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(frame, minlength=cloud.n_frames))]).astype(np.int64)
-    origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
-    origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
-    end_cells = np.ascontiguousarray(geometry.cell_of(end[:, :2]), np.int64)
-    end_cont = np.ascontiguousarray(_continuous(geometry, end))
-    return indptr, origin, origin_cont, end_cells, end_cont, kind
 
 
 def _per_slab(logodds: np.ndarray, seen: np.ndarray, geometry: GridGeometry, n_slabs: int
