@@ -347,7 +347,7 @@ def load_rgbd(sequence: RgbdSequence, *, fx: float, fy: float, cx: float, cy: fl
     obs_frame = np.repeat(np.arange(n, dtype=np.int32), counts)
     report = {"frames": n, "points": int(len(pts)), "invalid_depth": int(sum(r[1] for r in results)),
               "truncated_depth": int(sum(r[2] for r in results))}
-    classes, band = _band_classes(pts, positions[obs_frame, 2], (min_obstacle_height, max_obstacle_height),
+    classes, band = _band_classes(pts, positions[:, 2], obs_frame, (min_obstacle_height, max_obstacle_height),
                                   height_reference, floor_height)
     report.update(band)
     cloud = PointMap(sequence.times.astype(np.float64), positions, rotations, pts, classes, obs_frame,
@@ -359,12 +359,14 @@ def load_rgbd(sequence: RgbdSequence, *, fx: float, fy: float, cx: float, cy: fl
     return cloud, depth, report
 
 
-def _band_classes(pts: np.ndarray, sensor_z: np.ndarray, band: tuple[float | None, float | None],
-                  height_reference: str, floor_height: float | None) -> tuple[np.ndarray, dict]:
+def _band_classes(pts: np.ndarray, frame_z: np.ndarray, obs_frame: np.ndarray,
+                  band: tuple[float | None, float | None], height_reference: str, floor_height: float | None
+                  ) -> tuple[np.ndarray, dict]:
     """The points' classes in the height band ``(min, max)`` (metres), and the band's report; every
     point an OBSTACLE when the band is not given.
     """
     if band[0] is None or band[1] is None or not len(pts):
         return np.full(len(pts), OBSTACLE, np.uint8), {}
-    return _points_band(pts, sensor_z if height_reference == "sensor" else None, min_obstacle_height=band[0],
+    sensor_z = frame_z[obs_frame] if height_reference == "sensor" else None  # per point: only when used
+    return _points_band(pts, sensor_z, min_obstacle_height=band[0],
                         max_obstacle_height=band[1], height_reference=height_reference, floor_height=floor_height)
