@@ -21,7 +21,8 @@ import numpy as np
 from ..model import GROUND, IGNORED, CounterGrid, GridGeometry, PointMap
 from ..progress import ProgressCallback, tracked
 from ._counter_kernels import END_VISIT, RAY_HIT, RAY_PASS
-from ._slab_kernels import slab_cast_parallel, slab_logodds_kernel
+from ._slab_kernels import slab_cast_parallel
+from ._slab_logodds_kernels import slab_logodds_kernel
 from .band import _beams_by_frame, _cloud_beams_3d, _continuous
 from .counters import default_threads
 from .geometry import MAX_CELLS
