@@ -296,7 +296,9 @@ def _total(visit16: np.ndarray, over: np.ndarray) -> np.ndarray:
 class CounterBuffers:
     """Flat counter buffers of one grid (uint16 visits with int32 overflow, int32 hits, bitmaps).
 
-    Used by the batch kernel (one per thread) and by the online mapper (kept between keyframes).
+    Used by the batch kernel (one chunk per thread) and by the online mapper (kept between keyframes). A row
+    per chunk: ``visit`` uint16, ``over``, ``occupied`` int32 (``W·H``); global: ``visit_t`` / ``over_t`` (``W·H``),
+    local: bitmaps ``seen`` / ``hit`` (uint64, ``ceil(W·H / 64)`` words) and int64 touched lists; unused: 1.
     """
 
     def __init__(self, width: int, height: int, local: bool, chunks: int = 1) -> None:
@@ -331,7 +333,8 @@ class CounterBuffers:
         """Return (visit, occupied) as (height, width) int32, summed over the chunks.
 
         With ``copy=False`` and one chunk, ``occupied`` is a view of the buffer (for a last call).
-        ``threads`` add the global counters' transposed part back in parallel (at least one per chunk).
+        The global counters' transposed part is added back on ``max(chunks, threads)`` parts: one part
+        serially over the tile rows ``0 .. ceil(height / 64)``, more in parallel.
         """
         h, w = self.height, self.width
         if self.local:
@@ -373,7 +376,9 @@ def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, 
     ``row_bands`` (global counters) picks the scheme; by default bands when there are no more rays than
     grid cells. Each band's thread walks every ray, so with many short rays on a small grid (W2: 3 rays
     a cell) the per-ray set-up outweighs the per-thread buffers and their sum that bands save (W1: 0.16).
-    Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom.
+    Bands need global counters, ``n_chunks > 1`` and ``height >= 2 · n_chunks``; else ``n_chunks`` chunks (same
+    counts). Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom; ``occupied`` is the
+    buffer itself, not a copy, when there is one set of buffers (bands, or one chunk).
     """
     if row_bands is None:
         row_bands = len(end_cells) <= width * height
