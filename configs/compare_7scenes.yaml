@@ -4,7 +4,8 @@
 # sparse: ORB keypoints of the colour frames (OpenCV, 1000 per frame), lifted with the depth at the
 #         keypoint and the frame's pose, chained across frames into tracks (one 3D point per track, seen
 #         by every frame of the track) → height band → ray casting into visit/occupied counters, as
-#         grid.counters does for an ORB-SLAM map. Colour is not registered to depth in 7-Scenes:
+#         grid.counters does for an ORB-SLAM map (band free space with a 20 cm free margin around the
+#         keypoints: free only where the map can back it). Colour is not registered to depth in 7-Scenes:
 #         load.rgbd_keypoints rescales colour pixels by the intrinsics (colour fx = fy ≈ 525, depth 585)
 #         and ignores the ~2.5 cm baseline between the cameras.
 # dense:  every 2nd depth pixel → 3D points → the same band → log-odds (configs/7scenes_redkitchen.yaml).
@@ -48,12 +49,23 @@ stages:
       y_min: -1.0
       y_max: 5.0
       local_counters: true
+      # free space a robot can trust (docs/free-space.md#7-scenes-redkitchen-sparse-vs-dense): a ray clears
+      # only inside the band; a floor point's own cell is not cleared (it may be a counter's foot); and no
+      # cell within 20 cm of a keypoint's cell is free: the keypoints sample the island's top and the
+      # counters' fronts cells apart, and the cells between them are not seen free, only passed over
+      free_space: band
+      min_obstacle_height: 0.10
+      max_obstacle_height: 1.20
+      ground_end: ray
+      free_margin: 0.20        # m
   - stage: post.probability
     name: sparse.probability
     params: {visit_thresh: 0}
   - stage: post.threshold
     name: sparse.map
-    params: {free_thresh: 0.55, occupied_thresh: 0.50}   # p_free = 1 - occupied/visit
+    # p_free = 1 - occupied/visit: occupied once a keypoint fell in the cell (1-3 keypoints per obstacle cell
+    # would be outvoted by the rays passing it), free only where rays passed and no keypoint ever did
+    params: {free_thresh: 1.0, occupied_thresh: 0.99}
   # -- the dense depth map (configs/7scenes_redkitchen.yaml)
   - stage: load.rgbd
     name: dense.depth

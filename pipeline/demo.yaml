@@ -7,7 +7,8 @@
 #          rasterises the exact occupancy for the robot's height band (0.10 … 0.60 m), known where the
 #          depth camera saw (the "observed area").
 # sparse:  the feature points, as a visual SLAM map would hold them → height band → ray casting into
-#          visit/occupied counters → p_free → free/occupied/unknown.
+#          visit/occupied counters (band free space, no free cell within 20 cm of a keypoint) → p_free →
+#          free/occupied/unknown (occupied where a keypoint fell, free where rays passed and none did).
 # depth:   the depth frames → 3D points (a 4 x 4 block's median depth each) → log-odds with the inverse
 #          range sensor model in 5 cm slabs of the same band (column free space, OctoMap's projection; free
 #          only where the floor was seen) → free/occupied/unknown.
@@ -36,13 +37,23 @@ stages:
     params: {height_reference: floor, min_obstacle_height: 0.10, max_obstacle_height: 0.60}
   - stage: grid.counters
     name: sparse.counters
-    params: {resolution: 0.05, extent: auto, padding: 0.5, local_counters: true}
+    params:
+      resolution: 0.05
+      extent: auto
+      padding: 0.5
+      local_counters: true
+      free_space: band           # a ray clears a cell only where it passes through the band there
+      min_obstacle_height: 0.10
+      max_obstacle_height: 0.60
+      ground_end: ray            # a floor point at a wall's foot (in the wall's cell) does not clear the wall
+      free_margin: 0.20          # m: no free cell within 20 cm of a keypoint's cell (unknown: the keypoints
+                                 #   sample an obstacle's outline cells apart)
   - stage: post.probability
     name: sparse.probability
     params: {visit_thresh: 0}
   - stage: post.threshold
     name: sparse.map
-    params: {free_thresh: 0.55, occupied_thresh: 0.50}
+    params: {free_thresh: 1.0, occupied_thresh: 0.99}  # occupied once a keypoint fell in the cell; free if none
   # -- the Kinect-depth map (the depth frames as 3D points, column free space)
   - stage: transform.depth_to_cloud
     name: depth.points

@@ -31,11 +31,13 @@ def test_compare_7scenes_scores_the_sparse_map_against_the_dense_one(shared_data
         print("\n  7-Scenes sparse vs dense: " + " ".join(
             f"{k}={metrics[k]:.3f}" for k in ("completeness", "accuracy", "ratio_correct", "precision", "recall",
                                               "f1", "iou", "adnn")))
-    # the keypoints see most of what the depth sees; what they call occupied is occupied in the dense map;
-    # they miss most of the obstacles' area (features sit on edges) and their rays clear the island top
-    assert metrics["completeness"] > 0.7
+    # what the keypoints call occupied is occupied in the dense map; they miss most of the obstacles' area
+    # (features sit on edges). Issue 10's target: free space a robot can trust (band free space, free_margin
+    # 0.20, occupied once hit; measured 0.485 / 0.980 / 0.004): the island top no longer reads as free floor,
+    # at the cost of completeness (0.890 before: the rays cleared the island top, false_free 0.637)
+    assert metrics["completeness"] > 0.4
     assert metrics["precision"] > 0.9 and 0.05 < metrics["recall"] < 0.6
-    assert 0.5 < metrics["accuracy"] < 0.95
+    assert metrics["accuracy"] >= 0.90 and metrics["false_free"] <= 0.10
     assert metrics["adnn"] < 0.2  # metres
     for name in ("sparse_vs_dense.png", "sparse_map.yaml", "sparse_map.pgm", "sparse_map.png", "dense_map.yaml",
                  "dense_map.png"):

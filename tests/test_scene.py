@@ -317,10 +317,12 @@ def test_the_depth_map_is_accurate_and_complete_on_the_observed_area(demo, capsy
               f"sparse map completeness {scores['sparse.map'][0]:.3f} accuracy {scores['sparse.map'][1]:.3f}")
     assert scores["depth.map"][0] >= 0.99 and scores["depth.map"][1] >= 0.99
     assert scores["sparse.map"][1] > 0.9  # the sparse map knows less, and what it knows is mostly free space
-    # the sparse map pinned (the demo is deterministic; printed values 0.861 / 0.969, so +-0.0015 holds them
-    # with rounding to spare): a change to p_free, the thresholds or the ray casting moves these (issue 16)
-    assert math.isclose(scores["sparse.map"][0], 0.861, abs_tol=0.0015), scores["sparse.map"]
-    assert math.isclose(scores["sparse.map"][1], 0.969, abs_tol=0.0015), scores["sparse.map"]
+    # the sparse map pinned (the demo is deterministic; printed values 0.574 / 0.996, so +-0.0015 holds them
+    # with rounding to spare): a change to p_free, the thresholds or the ray casting moves these (issue 16).
+    # Issue 10 (band free space, ground_end ray, free_margin 0.20, thresholds 1.0 / 0.99) moved them from
+    # 0.861 / 0.969: the sparse map knows less and is right about more (false_free 0.381 -> 0.028)
+    assert math.isclose(scores["sparse.map"][0], 0.574, abs_tol=0.0015), scores["sparse.map"]
+    assert math.isclose(scores["sparse.map"][1], 0.996, abs_tol=0.0015), scores["sparse.map"]
     # the depth map pinned too (3D points, column free space; printed 0.995 / 0.995)
     assert math.isclose(scores["depth.map"][0], 0.9953, abs_tol=0.0015), scores["depth.map"]
     assert math.isclose(scores["depth.map"][1], 0.9947, abs_tol=0.0015), scores["depth.map"]

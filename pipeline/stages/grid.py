@@ -16,7 +16,7 @@ from pipeline.registry import stage
 if TYPE_CHECKING:
     import numpy as np
 
-    from stages.model import GridGeometry, LaserScans, PointMap
+    from stages.model import CounterGrid, GridGeometry, LaserScans, PointMap
 
 # the kernels (numba), and NumPy, are imported inside the run wrappers: listing or validating stages loads
 # none of them
@@ -45,8 +45,9 @@ class FreeSpaceParams(HeightBandParams):
         "visit", description="free_space band/column: a ground point's end cell gets a visit (visit), or only "
                              "where its segment crosses the band over it, like its ray's other cells (ray)")
     length_units: Literal["map", "m"] = param(
-        "map", description="units of min/max_obstacle_height and floor_height: map (the cloud's units) or m "
-                           "(metres, converted with the cloud's metric scale; an error when it is unknown)")
+        "map", description="units of min/max_obstacle_height and floor_height (and grid.counters' free_margin): "
+                           "map (the cloud's units) or m (metres, converted with the cloud's metric scale; an "
+                           "error when it is unknown)")
 
 
 def _band(cloud: PointMap, params: FreeSpaceParams) -> tuple[float, float, dict]:
@@ -92,11 +93,22 @@ class CountersParams(ExtentParams, FreeSpaceParams):
     partition_executor: Literal["local", "dask"] = param(
         "local", description="partitions > 1: a local process pool, or Dask (the current client, else a "
                              "LocalCluster)")
+    column_free: Literal["any", "bottom"] = param(
+        "any", description="free_space column: a cell with no obstacle vote in any slab is free when a slab was "
+                           "visited (any) or only when its bottom slab was (bottom: a ray reached the band's bottom "
+                           "there, not only passed over an island top or a seat)")
+    free_margin: float = param(0.0, unit="units", ge=0, allow_inf_nan=False,
+                               description="a cell within this distance (cell centres, map units as resolution; m "
+                                           "with length_units m) of a cell with an obstacle vote, and with none "
+                                           "itself, gets no free evidence: its visits are dropped (unknown). "
+                                           "A sparse map's keypoints sample a surface cells apart (0: off)")
 
     @model_validator(mode="after")
     def _check_partitions(self) -> CountersParams:
         if self.partitions > 1 and self.free_space != "footprint":
             raise ValueError("partitions > 1 needs free_space: footprint (the band kernel is not partitioned)")
+        if self.column_free != "any" and self.free_space != "column":
+            raise ValueError(f"column_free {self.column_free!r} needs free_space: column (got {self.free_space!r})")
         return self
 
 
@@ -138,6 +150,7 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
         if params.free_space != "footprint":
             z_lo, z_hi, band_report = _band(cloud, params)
             counters, report = count_observations_column(cloud, geometry, z_lo=z_lo, z_hi=z_hi, n_slabs=_slabs(params),
+                                                         require_bottom=params.column_free == "bottom",
                                                          ground_end=params.ground_end == "visit",
                                                          local=params.local_counters, ground_rays=params.ground_rays,
                                                          threads=params.threads or None, progress=progress)
@@ -154,7 +167,25 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
     if report["rays"] == 0:
         raise ValueError("no observed point falls inside the grid extent "
                          f"(x[{geometry.origin_x:.3g}, ...], y[{geometry.origin_y:.3g}, ...])")
+    if params.free_margin > 0:
+        counters, report = _free_margin(cloud, counters, params, report)
     return {"counters": counters, "report": report}
+
+
+def _free_margin(cloud: PointMap, counters: CounterGrid, params: CountersParams, report: dict
+                 ) -> tuple[CounterGrid, dict]:
+    """``free_margin``: no free evidence next to obstacle votes (:mod:`stages.grid.free_margin`)."""
+    from stages.grid.free_margin import drop_free_near_obstacles
+    from stages.transform.observation_range import lengths_in_map_units, metres_per_unit
+
+    margin = lengths_in_map_units({"free_margin": params.free_margin}, units=params.length_units,
+                                  metres_per_unit=metres_per_unit(cloud),
+                                  context=": give load.orbslam its 'scale', or align the cloud to metric poses "
+                                          "with transform.align_trajectory")["free_margin"]
+    visit, dropped = drop_free_near_obstacles(counters.visit, counters.occupied,
+                                              margin / counters.geometry.resolution)
+    return (dataclasses.replace(counters, visit=visit),
+            {**report, "free_margin": round(float(margin), 6), "free_margin_cells": dropped})
 
 
 # -- grid.logodds --------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ visit / occupied counters (or log-odds), a ray cell updating the slabs its 3D se
 an end point the slab of its height (:mod:`stages.grid._slab_kernels`). A 2D cell then takes the state
 of its **most occupied observed slab** (OctoMap's projected map, octomap_server's rule: occupied if any
 slab is, free if an observed slab is free and none is occupied, else unknown): passes over the island
-top no longer outvote the top's own hits below them. ``require_bottom`` (log-odds) is stricter about free:
+top no longer outvote the top's own hits below them. ``require_bottom`` (log-odds and counters) is stricter:
 a cell with no occupied slab is known only when its bottom slab was observed, so rays that passed over a
 seat or a crate top (its solid below them never seen) do not make it free.
 """
@@ -41,30 +41,46 @@ def _check(geometry: GridGeometry, z_lo: float, z_hi: float, n_slabs: int) -> No
                          f"(max {MAX_SLAB_CELLS} slab cells): lower 'band_slabs' or raise 'resolution'")
 
 
-def column_counters(visit: np.ndarray, occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def column_counters(visit: np.ndarray, occupied: np.ndarray, *, require_bottom: bool = False
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """Per cell, the counters of its most occupied visited slab (ties: the most visited).
 
     Parameters
     ----------
     visit, occupied : (S, H, W) int
         Per-slab counters.
+    require_bottom : bool
+        A cell with no occupied vote in any slab keeps its visits only when its bottom slab was visited: a
+        ray reached the band's bottom over it (it saw the floor there), rather than only passing over it
+        higher up, over an island top or a seat it cannot tell from floor (:func:`column_logodds`' rule).
 
     Returns
     -------
     visit, occupied : (H, W) int32
-        The chosen slab's counters; 0 / 0 where no slab was visited.
+        The chosen slab's counters; 0 / 0 where no slab was visited (and, with ``require_bottom``, visit 0
+        where no slab was hit and the bottom slab was not visited: unknown).
 
     Examples
     --------
     >>> v = np.array([[[4]], [[10]]]); o = np.array([[[2]], [[0]]])
     >>> [a.item() for a in column_counters(v, o)]
     [4, 2]
+
+    Two slabs: a cell passed in its top slab only, one passed in both; with ``require_bottom`` the first is
+    unknown (visit 0):
+
+    >>> v = np.array([[[0, 2]], [[3, 2]]]); o = np.zeros_like(v)
+    >>> column_counters(v, o)[0].tolist(), column_counters(v, o, require_bottom=True)[0].tolist()
+    ([[3, 2]], [[0, 2]])
     """
     ratio = np.where(visit > 0, occupied / np.maximum(visit, 1), -1.0)
     key = ratio * 1e9 + np.minimum(visit, 10 ** 8) / 10.0  # ratio first, then visits
     pick = np.argmax(key, axis=0)[None]
-    return (np.take_along_axis(visit, pick, 0)[0].astype(np.int32),
-            np.take_along_axis(occupied, pick, 0)[0].astype(np.int32))
+    visit2 = np.take_along_axis(visit, pick, 0)[0].astype(np.int32)
+    occupied2 = np.take_along_axis(occupied, pick, 0)[0].astype(np.int32)
+    if require_bottom:
+        visit2[(occupied2 == 0) & (visit[0] == 0)] = 0
+    return visit2, occupied2
 
 
 def column_logodds(logodds: np.ndarray, observed: np.ndarray, *, require_bottom: bool = False,
@@ -184,7 +200,8 @@ def count_observations_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: f
     return visit, occupied, report
 
 
-def count_observations_column(cloud: PointMap, geometry: GridGeometry, **kwargs) -> tuple[CounterGrid, dict]:
+def count_observations_column(cloud: PointMap, geometry: GridGeometry, *, require_bottom: bool = False,
+                              **kwargs) -> tuple[CounterGrid, dict]:
     """:func:`count_observations_slabs` made 2D by :func:`column_counters`: a :class:`CounterGrid`.
 
     Parameters
@@ -193,6 +210,8 @@ def count_observations_column(cloud: PointMap, geometry: GridGeometry, **kwargs)
         A z-up cloud.
     geometry : GridGeometry
         The grid.
+    require_bottom : bool
+        :func:`column_counters`' rule: a cell with no occupied vote is known only with its bottom slab visited.
     **kwargs
         As :func:`count_observations_slabs`.
 
@@ -215,7 +234,7 @@ def count_observations_column(cloud: PointMap, geometry: GridGeometry, **kwargs)
     ([[0, 0, 1, 1]], [[0, 0, 0, 1]])
     """
     visit, occupied, report = count_observations_slabs(cloud, geometry, **kwargs)
-    visit2, occupied2 = column_counters(visit, occupied)
+    visit2, occupied2 = column_counters(visit, occupied, require_bottom=require_bottom)
     return CounterGrid(geometry, visit2, occupied2, cloud.frame_position[:, :2].copy()), report
 
 
