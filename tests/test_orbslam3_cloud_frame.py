@@ -168,7 +168,7 @@ def test_run_a_with_the_defaults(shared_data, tmp_path):
     """configs/orbslam3_run_a.yaml (defaults but the paths): the OBJ is put into the trajectory's frame; the
     placed cloud lies along the KITTI 00 ground-truth path. Runs the whole pipeline (≈ 10 s): real data."""
     import pipeline
-    from stages.model import UNKNOWN
+    from stages.model import FREE, OCCUPIED, UNKNOWN
     from stages.transform.similarity import umeyama
 
     with pytest.warns(UserWarning, match="not in its trajectory's frame"):
@@ -181,8 +181,13 @@ def test_run_a_with_the_defaults(shared_data, tmp_path):
     ternary = result.last("ternary")
     cells = ternary.geometry.cell_of(ternary.frame_xy)
     on = ternary.cells[cells[:, 1], cells[:, 0]]
-    assert np.mean(on == UNKNOWN) < 0.05  # before: 64 % of the keyframes saw no point
-    # (on free cells: 39 %, the road points being obstacles with the defaults: docs/configuration.md, run A)
+    assert np.mean(on == UNKNOWN) < 0.06  # before the placement: 64 % of the keyframes saw no point
+    # classify.floor_band: the road under the car is ground, found 0.084 units under the cameras (KITTI's
+    # 1.65 m at the trajectory's 17.9 m/unit: 0.092); keyframes on free cells 79.6 % (every point an obstacle:
+    # 38.9 %; the fork's other run, whose files belong together, 98.0 %: docs/configuration.md, run A)
+    band = next(r.report for r in result.records if r.name == "classify.floor_band")
+    assert 0.075 < band["camera_height"] < 0.095 and band["camera_height_rule"].startswith("most frequent")
+    assert np.mean(on == FREE) > 0.75 and np.mean(on == OCCUPIED) < 0.2
     # the placed cloud, through the trajectory's similarity to the KITTI ground truth, lines the true streets
     rows = np.loadtxt(shared_data / "trajectories" / "kitti_gt_poses" / "00.txt")
     truth_t, truth = rows[:, 0], rows[:, 1:].reshape(-1, 3, 4)[:, :, 3]

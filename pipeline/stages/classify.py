@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Literal
 
+from pydantic import model_validator
+
 from pipeline.params import HeightBandParams, StageParams, param
 from pipeline.progress import progress_callback
 from pipeline.registry import stage
@@ -116,4 +118,59 @@ def run_slope(inputs: dict, params: SlopeParams) -> dict:
     if params.ground_tolerance is not None:
         kept = slope_classes(theta, cloud.point_class, normal_thresh_deg=params.normal_thresh_deg)
         report["horizontal_kept_obstacle"] = int(((kept == GROUND) & (classes == OBSTACLE)).sum())
+    return {"cloud": cloud.replace(point_class=classes), "report": report}
+
+
+class FloorBandParams(StageParams):
+    camera_height: float | None = param(
+        None, unit="units", gt=0, allow_inf_nan=False,
+        description="the cameras' height above the floor (default: from the data, the most frequent drop of the "
+                    "observed points below their cameras); the report prints the value in effect")
+    ground_below: float = param(0.5, ge=0, allow_inf_nan=False,
+                                description="camera heights above the floor: below → ground (visits only)")
+    obstacle_up_to: float = param(2.0, gt=0, allow_inf_nan=False,
+                                  description="camera heights above the floor: up to → obstacle, above → ignored")
+    lone_radius: float = param(0.5, ge=0, allow_inf_nan=False,
+                               description="camera heights: an obstacle point with no other one this close is "
+                                           "ignored (a bad monocular triangulation; 0: keep every point)")
+    footprint_radius: float = param(0.0, ge=0, allow_inf_nan=False,
+                                    description="camera heights: obstacle points this close to a camera's path in "
+                                                "the ground plane are ignored (where the vehicle was; 0: off)")
+    length_units: Literal["map", "m"] = param("map", description=LENGTH_UNITS_HELP.format("camera_height"))
+
+    @model_validator(mode="after")
+    def _band_order(self) -> FloorBandParams:
+        if not self.ground_below < self.obstacle_up_to:
+            raise ValueError(f"'ground_below' ({self.ground_below}) must be < 'obstacle_up_to' "
+                             f"({self.obstacle_up_to})")
+        return self
+
+
+@stage("classify.floor_band", version=1, params=FloorBandParams, inputs=("cloud",), outputs=("cloud",),
+       description="Height band in camera heights above the floor found under the cameras (no metric scale "
+                   "needed): below → ground, within → obstacle, above → ignored; lone points ignored")
+def run_floor_band(inputs: dict, params: FloorBandParams) -> dict:
+    from stages.classify.floor_band import camera_height, floor_band_classes, footprint_points, lone_points, point_drops
+    from stages.classify.height import class_counts
+    from stages.model import IGNORED
+
+    cloud: PointMap = inputs["cloud"]
+    _need_ground_frame(cloud)
+    drops = point_drops(cloud)
+    height, rule, share = _in_map_units(cloud, params.length_units, h=params.camera_height)["h"], "given", None
+    if height is None:
+        height, share = camera_height(drops)
+        rule = "most frequent drop below the cameras"
+    classes = floor_band_classes(drops, height, ground_below=params.ground_below,
+                                 obstacle_up_to=params.obstacle_up_to)
+    classes[cloud.point_class == IGNORED] = IGNORED  # a point another stage already ignored stays ignored
+    lone = lone_points(cloud.points, classes, params.lone_radius * height)
+    classes[lone] = IGNORED
+    footprint = footprint_points(cloud.points, classes, cloud.frame_position, params.footprint_radius * height)
+    classes[footprint] = IGNORED
+    report = {"camera_height": round(height, 6), "camera_height_rule": rule,
+              "floor_share": None if share is None else round(share, 3),
+              "ground_below": round(params.ground_below * height, 6),
+              "obstacle_up_to": round(params.obstacle_up_to * height, 6), **class_counts(classes),
+              "lone": int(lone.sum()), "footprint": int(footprint.sum())}
     return {"cloud": cloud.replace(point_class=classes), "report": report}

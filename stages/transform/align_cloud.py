@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .align_height import _height_offset, _level
+from .align_search import _search, _turn
 from .frames import up_axis_basis
 
 #: a cloud whose median point lies farther than this many keyframe spacings from every keyframe may not
@@ -309,11 +310,6 @@ def _densify(xy: np.ndarray, spacing: float) -> np.ndarray:
     return np.concatenate(pieces)
 
 
-def _turn(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s], [s, c]])
-
-
 def _refine(path: np.ndarray, cloud: np.ndarray, candidates: list, *, cell: float, sigma: float, yaws: np.ndarray,
             scales: np.ndarray, crop: float | None, keep: int) -> list[tuple[float, float, np.ndarray, float]]:
     """Around each candidate ``(yaw, scale, offset, ...)`` (``path ≈ scale R(yaw) cloud + offset``), turns of
@@ -333,61 +329,3 @@ def _refine(path: np.ndarray, cloud: np.ndarray, candidates: list, *, cell: floa
             out.append((yaw + yaw2, scale * scale2, scale2 * _turn(yaw2) @ (offset - centre) + shift2, score))
     out.sort(key=lambda c: -c[3])
     return out
-
-
-def _search(target: np.ndarray, source: np.ndarray, pivot: np.ndarray, *, cell: float, sigma: float,
-            yaws: np.ndarray, scales: np.ndarray) -> list[tuple[float, float, np.ndarray, float]]:
-    """Candidates ``(yaw, scale, shift, score)``, best first, with ``target ≈ scale R(yaw) (source - pivot) + shift``.
-
-    For each turn and scale, the shift is the FFT's peak of the cross-correlation of the blurred binary
-    rasters (the blur applied in the frequency domain, to the target twice); the score is the peak over
-    the two blurred images' norms.
-    """
-    lo, hi = target.min(axis=0), target.max(axis=0)
-    reach = float(np.percentile(np.linalg.norm(source - pivot, axis=1), 99)) * float(scales.max())
-    size = int(2 ** np.ceil(np.log2((max(hi - lo) + 2 * reach) / cell + 8 * sigma)))
-    origin = (lo + hi) / 2 - size * cell / 2
-    freq_y = np.fft.fftfreq(size)[:, None]
-    freq_x = np.fft.rfftfreq(size)[None, :]
-    # a Gaussian's transfer function
-    blur = np.exp(-2 * (np.pi * sigma) ** 2 * (freq_y ** 2 + freq_x ** 2)).astype(np.float32)
-    target_f = np.fft.rfft2(_binary(target, origin, cell, size)) * blur
-    weight = np.ones(size // 2 + 1)
-    weight[1:(size + 1) // 2] = 2.0  # rfft2 keeps half the spectrum: Parseval's weights
-    target_norm = np.sqrt(float((np.abs(target_f) ** 2 * weight).sum()) / size ** 2)
-    target_f = np.conj(target_f) * blur
-    middle = np.full(2, size // 2)
-    # the rasters are binary: one point per cell of a quarter of the finest cell the search draws
-    quantum = cell / (2 * float(scales.max()))
-    cells = np.floor((source - pivot) / quantum).astype(np.int64)
-    low = cells.min(axis=0)
-    cells -= low
-    width = int(cells[:, 1].max()) + 1
-    key = np.unique(cells[:, 0] * width + cells[:, 1])
-    source = (np.c_[key // width, key % width] + low + 0.5) * quantum + pivot
-    found = []
-    for yaw in yaws:
-        turned = (source - pivot) @ _turn(yaw).T
-        images = np.stack([_binary(scale * turned, -middle * cell, cell, size) for scale in scales])
-        images_f = np.fft.rfft2(images)
-        norms = np.sqrt((np.abs(images_f * blur) ** 2 * weight).sum(axis=(1, 2)) / size ** 2)
-        corr = np.fft.irfft2(images_f * target_f, s=(size, size))  # corr[k] = sum_x image[x + k] target[x]
-        flat_corr = corr.reshape(len(scales), -1)
-        peaks = np.argmax(flat_corr, axis=1)
-        for scale, peak, value, norm in zip(scales, peaks, flat_corr[np.arange(len(scales)), peaks], norms,
-                                            strict=True):
-            if norm == 0:
-                continue
-            lag = (np.array(np.unravel_index(int(peak), (size, size))) + size // 2) % size - size // 2
-            score = float(value) / (norm * target_norm)
-            found.append((float(yaw), float(scale), origin + (middle - lag) * cell, score))
-    found.sort(key=lambda c: -c[3])
-    return found
-
-
-def _binary(xy: np.ndarray, origin: np.ndarray, cell: float, size: int) -> np.ndarray:
-    idx = np.floor((xy - origin) / cell).astype(np.int64)
-    idx = idx[np.all((idx >= 0) & (idx < size), axis=1)]
-    image = np.zeros((size, size), np.float32)
-    image[idx[:, 0], idx[:, 1]] = 1.0
-    return image
