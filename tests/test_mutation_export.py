@@ -51,10 +51,15 @@ def _loaded(free: float, occupied: float, negate: bool, nav2: str) -> list[int]:
 # zero) and humble (float64, halves to even) disagree on most greys (jazzy / humble): the jazzy term comes first
 # (value 2: grey 250 loads 2 / 3, 251 1 / 2), the humble term counts (value 4: 249 loads 3 / 4, 248 5 / 5), and
 # humble's 99 is free (value 98: 154 loads 98 / 99, the only grey jazzy loads as 98). (30 / 255, float32
-# 0.28087986): jazzy's float32 puts grey 184 just under 98.5, humble just over: 98 / 99, jazzy's only 98 again
+# 0.28087986): jazzy's float32 puts grey 184 just under 98.5, humble just over: 98 / 99, jazzy's only 98 again.
+# The last two: bands of 1e-7 around grey 67's occupancy 188 / 255, where float32 and float64 disagree by tens:
+# grey 67 loads 66 / 100 (humble's lethal is no free grey) and 30 / 50 (value 15: humble decides between it
+# and grey 68, 0 / 0, though 67 is nearer the inverse)
 @pytest.mark.parametrize(("free", "occupied"), [(0.25, 0.65), (0.1, 0.9), (0.45, 0.5), (4 / 255, 204 / 255),
                                                 (50 / 255, 130 / 255), (14 / 255, 88 / 255), (160 / 255, 184 / 255),
-                                                (2.5 / 255, 102.5 / 255), (30 / 255, 0.2808798551559448)])
+                                                (2.5 / 255, 102.5 / 255), (30 / 255, 0.2808798551559448),
+                                                (188 / 255 - 1e-7, 188 / 255 - 1e-8),
+                                                (188 / 255 - 1e-7, 188 / 255 + 1e-7)])
 def test_scale_greys_follow_the_documented_rule(free: float, occupied: float, negate: bool) -> None:
     jazzy, humble = _loaded(free, occupied, negate, "jazzy"), _loaded(free, occupied, negate, "humble")
     occupied_grey, free_greys = scale_greys(free, occupied, negate)
