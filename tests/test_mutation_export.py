@@ -96,6 +96,17 @@ def test_scale_greys_refuse_thresholds_out_of_order() -> None:
         scale_greys(0.7, 0.65)
 
 
+@pytest.mark.parametrize("negate", [False, True])
+def test_scale_greys_refuse_thresholds_no_grey_loads_as_lethal_in_both(negate: bool) -> None:
+    # free_thresh just under 1: jazzy's float32 rounds it to 1, so its free test (applied last) takes every
+    # grey, even the one at occupancy 1 that humble loads as 100: no grey is lethal in both versions
+    jazzy, humble = _loaded(0.99999999, 1.0, negate, "jazzy"), _loaded(0.99999999, 1.0, negate, "humble")
+    assert set(jazzy) == {0} and 100 in humble
+    with pytest.raises(ValueError, match=r"^no grey loads as occupied and free in both Nav2 versions with "
+                                         r"free_thresh=0\.99999999, occupied_thresh=1\.0$"):
+        scale_greys(0.99999999, 1.0, negate)
+
+
 @pytest.mark.parametrize(("p_free", "value"), [
     # rule: Nav2's value round(100 * (1 - p_free)) (halves up), capped at 98; NaN gives 0
     (1.0, 0), (0.75, 25), (0.5, 50), (0.25, 75), (0.625, 38), (0.375, 63), (0.0, 98), (0.01, 98),
