@@ -71,13 +71,17 @@ def _search(target: np.ndarray, source: np.ndarray, pivot: np.ndarray, *, cell: 
 
 
 def _binary_stack(xy: np.ndarray, scales: np.ndarray, origin: np.ndarray, cell: float, size: int) -> np.ndarray:
-    """``np.stack([_binary(scale * xy, origin, cell, size) for scale in scales])``, in one pass."""
-    idx = np.floor((np.asarray(scales)[:, None, None] * xy[None] - origin) / cell).astype(np.int64)
-    layer = np.broadcast_to(np.arange(len(scales))[:, None], idx.shape[:2])
-    inside = np.all((idx >= 0) & (idx < size), axis=2)
-    images = np.zeros((len(scales), size, size), np.float32)
-    images[layer[inside], idx[inside][:, 0], idx[inside][:, 1]] = 1.0
-    return images
+    """``np.stack([_binary(scale * xy, origin, cell, size) for scale in scales])``, in one pass (the same cells:
+    the same arithmetic per coordinate, written into one flat array).
+    """
+    scale = np.asarray(scales, np.float64)[:, None]
+    ix = np.floor((scale * xy[None, :, 0] - origin[0]) / cell)
+    iy = np.floor((scale * xy[None, :, 1] - origin[1]) / cell)
+    inside = (ix >= 0) & (ix < size) & (iy >= 0) & (iy < size)
+    flat = (np.arange(len(scales))[:, None] * size + ix) * size + iy  # exact: far below 2 ** 53
+    images = np.zeros(len(scales) * size * size, np.float32)
+    images[flat[inside].astype(np.int64)] = 1.0
+    return images.reshape(len(scales), size, size)
 
 
 def _binary(xy: np.ndarray, origin: np.ndarray, cell: float, size: int) -> np.ndarray:
