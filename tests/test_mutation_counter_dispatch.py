@@ -8,12 +8,13 @@ only the choice itself and the memory it costs can tell a wrong rule. Documented
   one thread, with at least two rows per thread (``height >= 2 · n_chunks``), and, by default, when there
   are no more rays than grid cells (``row_bands=None``; ``True`` / ``False`` force the scheme). Otherwise
   (local counters always) the frames are split into ``n_chunks`` chunks, each with its own buffers. The
-  transposed part of global counters is added back serially for one set of buffers on one thread, else in
-  parallel on ``max(chunks, threads)`` parts. ``occupied`` is returned without a copy when there is no sum
-  to make (one set of buffers).
+  band kernel writes the int32 counts itself; chunks of global counters are summed serially for one set
+  of buffers on one thread, else in parallel on ``max(chunks, threads)`` parts. ``occupied`` is returned
+  without a copy when there is no sum to make (one set of buffers).
 - ``CounterBuffers``: the layout of the module docstring: uint16 visits with int32 overflow and int32 hits
-  per cell and chunk; global counters add a transposed uint16 / int32 copy, local counters instead two
-  bitmaps of ``ceil(W·H / 64)`` words (with their touched-word lists); the unused ones are one element.
+  per cell and chunk, and a two-number state per chunk (the global counters' spill budget); local
+  counters add two bitmaps of ``ceil(W·H / 64)`` words (with their touched-word lists); unused, they are
+  one element.
 
 Fast (tiny grids; the kernels load from numba's cache), for the mutation run (docs/mutation.md).
 """
@@ -44,7 +45,8 @@ class _Spy:
     def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
         self.calls: list[tuple[str, tuple]] = []
         for module, name in ((kernels, "_cast_parallel"), (_counter_bands, "cast_bands"),
-                             (kernels, "_add_counts"), (kernels, "_add_counts_parallel")):
+                             (_counter_bands, "cast_chunks"), (_counter_bands, "totals"),
+                             (_counter_bands, "sum_chunks")):
             monkeypatch.setattr(module, name, self._spy(name, getattr(module, name)))
 
     def _spy(self, name, real):
@@ -60,22 +62,23 @@ class _Spy:
         return next(args for called, args in self.calls if called == name)
 
 
-# (width, height, local, n_chunks, rays, row_bands) -> the scheme, the chunks of buffers, how the
-# transposed part is added back (None: local counters have none), and whether occupied is not a copy
+# (width, height, local, n_chunks, rays, row_bands) -> the scheme, the chunks of buffers, how the chunks'
+# counts are summed (None: no separate sum; local counters are summed in NumPy, bands write the counts
+# themselves; serial: the cells summed; parallel: the parts), and whether occupied is not a copy
 CASES = [
     # the default: bands when rays <= cells (16 rays, 16 cells), 2 threads, 2 rows each
-    ((4, 4, False, 2, 16, None), ("bands", 1, ("parallel", 2), True)),
+    ((4, 4, False, 2, 16, None), ("bands", 1, None, True)),
     ((4, 4, False, 2, 17, None), ("chunks", 2, ("parallel", 2), False)),  # one ray more than cells
-    ((4, 4, False, 2, 40, True), ("bands", 1, ("parallel", 2), True)),  # forced, though rays > cells
+    ((4, 4, False, 2, 40, True), ("bands", 1, None, True)),  # forced, though rays > cells
     ((4, 4, False, 2, 4, False), ("chunks", 2, ("parallel", 2), False)),  # forced off
     ((4, 3, False, 2, 4, None), ("chunks", 2, ("parallel", 2), False)),  # 3 rows < 2 per thread
-    ((4, 5, False, 2, 4, None), ("bands", 1, ("parallel", 2), True)),  # 5 rows >= 2 per thread
-    ((3, 6, False, 3, 6, None), ("bands", 1, ("parallel", 3), True)),  # 3 threads, 2 rows each
+    ((4, 5, False, 2, 4, None), ("bands", 1, None, True)),  # 5 rows >= 2 per thread
+    ((3, 6, False, 3, 6, None), ("bands", 1, None, True)),  # 3 threads, 2 rows each
     ((3, 5, False, 3, 6, None), ("chunks", 3, ("parallel", 3), False)),
-    ((4, 4, False, 1, 4, None), ("chunks", 1, ("serial", 1), True)),  # one thread: never bands
-    ((4, 4, False, 1, 4, True), ("chunks", 1, ("serial", 1), True)),
-    ((2, 64, False, 1, 8, None), ("chunks", 1, ("serial", 1), True)),  # 64 rows: exactly one tile row
-    ((2, 65, False, 1, 8, None), ("chunks", 1, ("serial", 2), True)),
+    ((4, 4, False, 1, 4, None), ("chunks", 1, ("serial", 16), True)),  # one thread: never bands
+    ((4, 4, False, 1, 4, True), ("chunks", 1, ("serial", 16), True)),
+    ((2, 64, False, 1, 8, None), ("chunks", 1, ("serial", 128), True)),
+    ((2, 65, False, 1, 8, None), ("chunks", 1, ("serial", 130), True)),
     ((4, 4, True, 2, 4, None), ("chunks", 2, None, False)),  # local counters: never bands
     ((4, 4, True, 2, 4, True), ("chunks", 2, None, False)),
     ((4, 4, True, 1, 4, None), ("chunks", 1, None, True)),
@@ -96,25 +99,25 @@ def test_cast_frames_parallel_takes_the_documented_path(monkeypatch: pytest.Monk
     visit, occupied = cast_frames_parallel(*args, row_bands=row_bands)
     for counts in (first, (visit, occupied)):
         assert all(np.array_equal(a, b) and a.dtype == np.int32 for a, b in zip(counts, reference, strict=True))
-    casts = [name for name in spy.names() if name in ("_cast_parallel", "cast_bands")]
-    assert casts == (["cast_bands"] if scheme == "bands" else ["_cast_parallel"])
+    casts = [name for name in spy.names() if name in ("_cast_parallel", "cast_bands", "cast_chunks")]
+    assert casts == (["cast_bands"] if scheme == "bands" else ["_cast_parallel"] if local else ["cast_chunks"])
     cast_args = spy.args(casts[0])
     if scheme == "bands":
         assert len(cast_args[6]) >= 2 and cast_args[6][0] == 0 and cast_args[6][-1] == height  # the bands
-        buffer = cast_args[-1]  # occupied of the one set of buffers
-        assert cast_args[7].shape == (width * height,)
+        buffer = cast_args[9]  # occupied of the one set of buffers
+        assert cast_args[7].shape == (width * height,) and cast_args[10].shape == (len(cast_args[6]) - 1, 2)
     else:
-        buffer = cast_args[11]  # occupied, one row per chunk
-        assert cast_args[7].shape == (chunks, width * height) and buffer.shape == (chunks, width * height)
-    adds = [(name, args) for name, args in spy.calls if name.startswith("_add_counts")]
+        buffer = cast_args[8]  # occupied, one row per chunk
+        assert cast_args[6].shape == (chunks, width * height) and buffer.shape == (chunks, width * height)
+    adds = [(name, args) for name, args in spy.calls if name in ("totals", "sum_chunks")]
     if add is None:
         assert adds == []
     elif add[0] == "serial":
         (name, add_args), = adds
-        assert name == "_add_counts" and add_args[-2:] == (0, add[1]) and type(add_args[-1]) is int  # tile rows
+        assert name == "totals" and add_args[-3:] == (0, add[1], False)  # all the cells, written, not added
     else:
         (name, add_args), = adds
-        assert name == "_add_counts_parallel" and add_args[-1] == add[1]  # parts
+        assert name == "sum_chunks" and add_args[-1] == add[1]  # parts
     assert np.shares_memory(occupied, buffer) == not_a_copy
 
 
@@ -135,14 +138,12 @@ def test_buffers_cast_serially_into_local_counters_vote_once_per_frame() -> None
 def test_counter_buffers_memory_layout(width: int, height: int, local: bool, chunks: int) -> None:
     size = width * height
     words = -(-size // 64) if local else 1  # one bit a cell, only for local counters
-    transposed = 1 if local else size  # the steep rays' transposed copy, only for global counters
     buffers = CounterBuffers(width, height, local, chunks=chunks)
     layout = {name: (getattr(buffers, name).shape, getattr(buffers, name).dtype) for name in
-              ("visit", "over", "visit_t", "over_t", "occupied", "seen", "hit", "seen_touched", "hit_touched")}
+              ("visit", "over", "occupied", "state", "seen", "hit", "seen_touched", "hit_touched")}
     assert layout == {
         "visit": ((chunks, size), np.uint16), "over": ((chunks, size), np.int32),
-        "visit_t": ((chunks, transposed), np.uint16), "over_t": ((chunks, transposed), np.int32),
-        "occupied": ((chunks, size), np.int32),
+        "occupied": ((chunks, size), np.int32), "state": ((chunks, 2), np.int64),
         "seen": ((chunks, words), np.uint64), "hit": ((chunks, words), np.uint64),
         "seen_touched": ((chunks, words), np.int64), "hit_touched": ((chunks, words), np.int64)}
     assert (buffers.width, buffers.height, buffers.local) == (width, height, local)

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from stages.grid import END_VISIT, RAY_HIT, RAY_PASS, cast_counters
-from stages.grid._counter_bands import _band_steps
-from stages.grid._counter_kernels import cast_frames_parallel
+from stages.grid._counter_bands import BUDGET, _band_steps
+from stages.grid._counter_kernels import CounterBuffers, cast_frames_parallel
 from stages.grid.logodds_state import _row_bands
 from tests.test_grid import _kernel_inputs, reference_counters
 
@@ -56,18 +56,24 @@ def test_a_fan_of_long_rays_across_every_band_edge():
 
 
 def test_band_steps_are_the_cells_of_the_walk_in_the_band():
-    # the clipped range of a shallow walk is exactly its cells whose row lies in the band
+    # the clipped range of a walk from the sensor is exactly its cells whose row lies in the band:
+    # shallow (the row is the minor offset) and steep (the row is the major step), either direction
     rng = np.random.default_rng(3)
-    for _ in range(300):
-        d_major = int(rng.integers(1, 60))
-        d_minor = int(rng.integers(0, d_major + 1))
-        ay, ystep = int(rng.integers(-20, 80)), int(rng.choice([-1, 1]))
+    for _ in range(600):
+        ddx = int(rng.integers(1, 60))
+        ddy = int(rng.integers(0, ddx + 1))
+        y0, steep = int(rng.integers(-20, 80)), bool(rng.integers(0, 2))
+        sa, sm = int(rng.choice([-1, 1])), int(rng.choice([-1, 1]))
+        e0 = ddx if sa > 0 else ddx - 1  # the sensor is the line's left end, or its right end
         row_lo = int(rng.integers(-10, 70))
         row_hi = row_lo + int(rng.integers(1, 30))
-        rows = [ay + ystep * ((2 * d_minor * t + d_major) // (2 * d_major)) for t in range(d_major + 1)]
+        if steep:
+            rows = [y0 + sa * t for t in range(ddx + 1)]
+        else:
+            rows = [y0 + sm * ((e0 + 2 * ddy * t) // (2 * ddx)) for t in range(ddx + 1)]
         inside = [t for t, y in enumerate(rows) if row_lo <= y < row_hi]
-        t_lo, t_hi = _band_steps(ay, ystep, True, d_major, d_minor, row_lo, row_hi)
-        assert list(range(t_lo, t_hi + 1)) == inside
+        t_lo, t_hi = _band_steps(y0, steep, sa, sm, ddx, ddy, e0, row_lo, row_hi)
+        assert list(range(t_lo, t_hi + 1)) == inside, (ddx, ddy, y0, steep, sa, sm, row_lo, row_hi)
 
 
 def test_bands_split_the_rows_and_the_counts_carry_past_65535():
@@ -93,3 +99,24 @@ def test_many_rays_on_a_small_grid_count_alike_in_either_scheme():
     for row_bands in (None, True, False):
         two = cast_frames_parallel(origins, indptr, ends, kinds, 4, 4, False, 2, row_bands=row_bands)
         assert all(np.array_equal(a, b) for a, b in zip(one, two, strict=True))
+
+
+def test_counts_spill_exactly_across_calls_and_after_set_counters():
+    # the online mapper's path: CounterBuffers.cast frame by frame; 3 frames of 30,000 rays along one line
+    # (90,000 > 65,535 through each of its cells) spill mid-frame and across calls, the budget kept in state
+    n = 30_000
+    origins = np.array([[0, 1], [0, 1], [0, 1]])
+    ends = np.tile([[9, 4]], (3 * n, 1))
+    indptr = np.arange(4) * n
+    line, line_occupied = reference_counters([(0, 1)], [[(9, 4, RAY_HIT)]], 10, 6, False)
+    buffers = CounterBuffers(10, 6, False)
+    for f in range(3):
+        buffers.cast(origins, indptr, ends, np.zeros(3 * n, np.uint8), f, f + 1)
+        visit, occupied = buffers.counters()
+        assert np.array_equal(visit, line * n * (f + 1)) and np.array_equal(occupied, line_occupied * n * (f + 1))
+    assert buffers.over.any() and buffers.state[0, 1] == 1 and buffers.state[0, 0] < BUDGET  # spilled, mid-budget
+    buffers.set_counters(visit, occupied)  # 90,000 a cell, then 90,000 more
+    for f in range(3):
+        buffers.cast(origins, indptr, ends, np.zeros(3 * n, np.uint8), f, f + 1)
+    visit, occupied = buffers.counters()
+    assert np.array_equal(visit, line * 6 * n) and np.array_equal(occupied, line_occupied * 6 * n)

@@ -1,12 +1,19 @@
-"""Global counters on several threads in row bands: one set of counters, no per-thread copies, no sum.
+"""Global counters: every cell of every ray counted, walked from the sensor, serially or in row bands.
 
-Each thread walks every ray of every frame but counts only the cells of its rows ``[row_lo, row_hi)``: a
-ray is clipped to the band once (one division per bound, for the rays that cross a band's edge), so a
-cell is counted by exactly one thread, the visits of every ray through it, as the serial kernel counts
-them (same Bresenham line, same uint16 counts with the exact int32 overflow carry). The bands write
-disjoint parts of the one row-major ``visit`` and of the one transposed ``visit_t`` (steep rays, index
-``ix · height + iy``: a band is a range of ``iy`` in every column), so the threads share no cache line
-they both write but at band edges, and the whole working set is that of one thread.
+- **Walk**: a ray is the reference's Bresenham line (drawn from its left end, steep lines swapped), walked
+  from the sensor's cell in the row-major ``visit``: cell ``t`` has the minor offset
+  ``(e0 + 2 ddy t) // (2 ddx)`` with ``e0 = ddx`` when the sensor is the left end and ``ddx - 1`` when it
+  is the right end, so one incremental rule walks either way; the minor step is selected without a branch.
+- **uint16 counts, no check per cell**: a ray adds at most one to a cell, so after a *spill* (every count
+  of 4096 or more moves its multiples of 4096 into the int32 ``over``: total = ``visit + 4096 · over``),
+  which leaves every count below 4096, 61,440 more rays cannot wrap any count. The kernel counts the rays
+  it casts and spills its rows when that budget runs out (the budget is kept in ``state`` between calls).
+- **Row bands**: with several threads, each walks every ray but counts only the cells of its rows
+  ``[row_lo, row_hi)``: a ray is clipped to the band once (one division per bound, for the rays that cross a
+  band's edge), so a cell is counted by exactly one thread, every ray through it, with no per-thread copies;
+  each thread spills and converts its own rows, so the one parallel region is the only synchronisation.
+
+A frame whose sensor cell lies outside the grid takes a slower walk that checks every cell.
 """
 
 from __future__ import annotations
@@ -14,137 +21,233 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ._counter_kernels import END_VISIT, RAY_HIT, _bump
+from ._counter_kernels import END_VISIT, RAY_HIT
+
+UNIT = 4096  #: the unit of the int32 overflow part of a count
+BUDGET = 65535 - (UNIT - 1)  #: rays that cannot wrap a uint16 count that is below UNIT
+
+
+def new_state(n: int) -> np.ndarray:
+    """The kernels' ``state`` of ``n`` sets of fresh counters: (rays left before a spill, ``over`` written)."""
+    state = np.zeros((n, 2), np.int64)
+    state[:, 0] = BUDGET
+    return state
+
+
+@numba.njit(cache=True, nogil=True)
+def spill(visit, over, state, lo, hi):
+    """Move the multiples of :data:`UNIT` of ``visit[lo:hi]`` into ``over``; reset the ray budget."""
+    moved = 0
+    for i in range(lo, hi):
+        v = visit[i]
+        if v >= UNIT:
+            over[i] += np.int32(v >> 12)
+            visit[i] = v & np.uint16(UNIT - 1)
+            moved = 1
+    state[0] = BUDGET
+    state[1] |= moved  # whether ``over`` may hold anything
+
+
+@numba.njit(cache=True, nogil=True)
+def totals(out, visit, over, state, lo, hi, add):
+    """``out[lo:hi]`` (int32) = (or ``+=`` with ``add``) the counts ``visit + UNIT · over``."""
+    if state[1]:
+        for i in range(lo, hi):
+            v = np.int32(visit[i]) + over[i] * UNIT
+            out[i] = out[i] + v if add else v
+    else:
+        for i in range(lo, hi):
+            out[i] = out[i] + np.int32(visit[i]) if add else np.int32(visit[i])
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _first_t(k, d_major, d_minor):
-    """The fewest cells from the walk's start after which its minor offset is >= ``k``.
-
-    The offset after ``t`` cells is ``(2 d_minor t + d_major) // (2 d_major)``.
-    """
+def _first_t(k, ddx, ddy, e0):
+    """The fewest steps from the sensor after which the walk's minor offset is >= ``k``."""
     if k <= 0:
         return 0
-    if d_minor == 0:
+    if ddy == 0:
         return 1 << 40
-    return (2 * d_major * k - d_major + 2 * d_minor - 1) // (2 * d_minor)
+    return (2 * ddx * k - e0 + 2 * ddy - 1) // (2 * ddy)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _band_steps(ay, ystep, shallow, d_major, d_minor, row_lo, row_hi):
-    """The cells ``t`` in ``[0, d_major]`` of a walk from row ``ay`` that lie in rows ``[row_lo, row_hi)``."""
-    if not shallow:  # major = row, walked upwards (the steep walk starts at its bottom end)
-        return max(0, row_lo - ay), min(d_major, row_hi - 1 - ay)
-    k_lo, k_hi = (row_lo - ay, row_hi - 1 - ay) if ystep > 0 else (ay - row_hi + 1, ay - row_lo)
+def _band_steps(y0, steep, sa, sm, ddx, ddy, e0, row_lo, row_hi):
+    """The steps ``t`` in ``[0, ddx]`` from the sensor's row ``y0`` whose cells lie in rows ``[row_lo, row_hi)``."""
+    if steep:  # major = row
+        t_lo, t_hi = (row_lo - y0, row_hi - 1 - y0) if sa > 0 else (y0 - row_hi + 1, y0 - row_lo)
+        return max(t_lo, 0), min(t_hi, ddx)
+    k_lo, k_hi = (row_lo - y0, row_hi - 1 - y0) if sm > 0 else (y0 - row_hi + 1, y0 - row_lo)
     if k_hi < 0:
         return 1, 0
-    return _first_t(k_lo, d_major, d_minor), min(d_major, _first_t(k_hi + 1, d_major, d_minor) - 1)
-
-
-@numba.njit(cache=True, nogil=True)
-def _walk_checked(x, y, n, shallow, xstep, ystep, d_major, d_minor, width, height, row_lo, row_hi, visit, over,
-                  visit_t, over_t):
-    """Walk as :func:`~stages.grid._counter_kernels._walk_counts` in (x, y), checking every cell (sensor outside)."""
-    err = 0
-    for _ in range(n):
-        if 0 <= x < width and row_lo <= y < row_hi:
-            if shallow:
-                _bump(visit, over, y * width + x)
-            else:
-                _bump(visit_t, over_t, x * height + y)
-        if shallow:
-            x += 1
-        else:
-            y += 1
-        err += 2 * d_minor
-        if err >= d_major:
-            if shallow:
-                y += ystep
-            else:
-                x += xstep
-            err -= 2 * d_major
-
-
-@numba.njit(cache=True, nogil=True)
-def _ray_in_band(x0, y0, x1, y1, inside, W, H, row_lo, row_hi, visit, over, visit_t, over_t):
-    """Count the cells of one ray (from the sensor ``(x0, y0)`` to ``(x1, y1)``) that lie in the band."""
-    if max(y0, y1) < row_lo or min(y0, y1) >= row_hi:
-        return
-    dx = abs(x1 - x0)
-    dy = abs(y1 - y0)
-    shallow = dx >= dy
-    if (shallow and x0 <= x1) or (not shallow and y0 <= y1):  # from the left (shallow) or bottom (steep) end
-        ax, ay, bx, by = x0, y0, x1, y1
-    else:
-        ax, ay, bx, by = x1, y1, x0, y0
-    xstep = 1 if ax < bx else -1
-    ystep = 1 if ay < by else -1
-    d_major, d_minor = (dx, dy) if shallow else (dy, dx)
-    if not inside:
-        _walk_checked(ax, ay, d_major + 1, shallow, xstep, ystep, d_major, d_minor, W, H, row_lo, row_hi, visit, over,
-                      visit_t, over_t)
-        return
-    t_lo, t_hi = 0, d_major
-    if not (row_lo <= y0 < row_hi and row_lo <= y1 < row_hi):
-        t_lo, t_hi = _band_steps(ay, ystep, shallow, d_major, d_minor, row_lo, row_hi)
-        if t_hi < t_lo:
-            return
-    # the walk's state t_lo cells from its start: minor offset m, error 2 d_minor t + d_major - 2 d_major (m + 1)
-    num = 2 * d_minor * t_lo + d_major
-    m = num // (2 * d_major) if t_lo > 0 else 0
-    if shallow:
-        i, major, minor = (ay + ystep * m) * W + ax + t_lo, 1, ystep * W
-        counts, overflow = visit, over
-    else:
-        i, major, minor = (ax + xstep * m) * H + ay + t_lo, 1, xstep * H
-        counts, overflow = visit_t, over_t
-    _walk_counts_from(counts, overflow, i, t_hi - t_lo + 1, major, minor, d_major, d_minor,
-                      num - 2 * d_major * (m + 1))
+    return _first_t(k_lo, ddx, ddy, e0), min(ddx, _first_t(k_hi + 1, ddx, ddy, e0) - 1)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _walk_counts_from(counts, over, i, n, major_step, minor_step, d_major, d_minor, err):
-    """:func:`~stages.grid._counter_kernels._walk_counts` from a given error (the walk's state mid-line)."""
-    two_minor = 2 * d_minor
-    step_err = 2 * d_minor - 2 * d_major
-    both = major_step + minor_step
+def _walk(counts, i, n, major, minor, two_minor, two_major, err):
+    """Add one to ``n`` cells from flat index ``i`` (the error kept in [-2 ddx, 0): a minor step at >= 0)."""
+    step_err = two_minor - two_major
+    both = major + minor
     for _ in range(n):
-        _bump(counts, over, np.uint64(i))
+        counts[np.uint64(i)] += np.uint16(1)
         a = err + two_minor
-        b = err + step_err
+        b = err + step_err  # both candidates from err: a two-instruction dependency (add, cmov) per cell
         step = a >= 0
         err = b if step else a
-        i += both if step else major_step
+        i += both if step else major
 
 
 @numba.njit(cache=True, nogil=True)
-def cast_band(origin_cells, indptr, end_cells, end_kind, width, height, row_lo, row_hi, visit, over, visit_t, over_t,
-              occupied):
-    """Global counters of every frame's rays, counting only the cells of rows ``[row_lo, row_hi)`` (in place)."""
+def _walk_checked(x, y, n, steep, sa, sm, ddx, ddy, e0, width, row_lo, row_hi, visit):
+    """Walk as :func:`_walk` in (x, y), counting only the cells inside the grid's band (sensor outside)."""
+    err = e0 - 2 * ddx
+    for _ in range(n):
+        if 0 <= x < width and row_lo <= y < row_hi:
+            visit[y * width + x] += np.uint16(1)
+        err += 2 * ddy
+        step = err >= 0
+        if step:
+            err -= 2 * ddx
+        if steep:
+            y += sa
+            x += sm if step else 0
+        else:
+            x += sa
+            y += sm if step else 0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _ray(x0, y0, x1, y1, inside, W, row_lo, row_hi, visit):
+    """Count the cells of one ray (sensor ``(x0, y0)`` to ``(x1, y1)``) that lie in rows ``[row_lo, row_hi)``."""
+    dx = x1 - x0
+    dy = y1 - y0
+    steep = abs(dy) > abs(dx)
+    da, dm = (dy, dx) if steep else (dx, dy)
+    ddx = abs(da)
+    ddy = abs(dm)
+    sa = 1 if da >= 0 else -1
+    sm = 1 if dm >= 0 else -1
+    e0 = ddx if da >= 0 else ddx - 1
+    if not inside:
+        _walk_checked(x0, y0, ddx + 1, steep, sa, sm, ddx, ddy, e0, W, row_lo, row_hi, visit)
+        return
+    t_lo, t_hi = 0, ddx
+    if not (row_lo <= y0 < row_hi and row_lo <= y1 < row_hi):
+        t_lo, t_hi = _band_steps(y0, steep, sa, sm, ddx, ddy, e0, row_lo, row_hi)
+        if t_hi < t_lo:
+            return
+    two_major = 2 * ddx
+    num = e0 + 2 * ddy * t_lo
+    m = num // two_major if ddx > 0 else 0  # the minor offset at t_lo, and the error there
+    if steep:
+        i, major, minor = (y0 + sa * t_lo) * W + x0 + sm * m, sa * W, sm
+    else:
+        i, major, minor = (y0 + sm * m) * W + x0 + sa * t_lo, sa, sm * W
+    _walk(visit, i, t_hi - t_lo + 1, major, minor, 2 * ddy, two_major, num - two_major * (m + 1))
+
+
+@numba.njit(cache=True, nogil=True)
+def _rays(end_cells, end_kind, e_lo, e_hi, x0, y0, inside, W, row_lo, row_hi, visit, occupied):
+    """Count the rays ``e_lo .. e_hi - 1`` of one frame (sensor ``(x0, y0)``), only in rows ``[row_lo, row_hi)``."""
+    for e in range(e_lo, e_hi):
+        x1 = end_cells[e, 0]
+        y1 = end_cells[e, 1]
+        kind = end_kind[e]
+        in_band = row_lo <= y1 < row_hi
+        if kind == END_VISIT:
+            if in_band:
+                visit[y1 * W + x1] += np.uint16(1)
+            continue
+        if (y0 < row_lo and y1 < row_lo) or (y0 >= row_hi and y1 >= row_hi):
+            continue
+        _ray(x0, y0, x1, y1, inside, W, row_lo, row_hi, visit)
+        if kind == RAY_HIT and in_band:
+            occupied[y1 * W + x1] += 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _rays_inside(end_cells, end_kind, e_lo, e_hi, x0, y0, W, visit, occupied):
+    """:func:`_rays` for a sensor inside the grid, all rows (no clipping)."""
+    i0 = y0 * W + x0
+    for e in range(e_lo, e_hi):
+        x1 = end_cells[e, 0]
+        y1 = end_cells[e, 1]
+        kind = end_kind[e]
+        if kind == END_VISIT:
+            visit[y1 * W + x1] += np.uint16(1)
+            continue
+        dx = x1 - x0
+        dy = y1 - y0
+        adx = abs(dx)
+        ady = abs(dy)
+        if ady > adx:
+            sa = W if dy >= 0 else -W
+            sm = 1 if dx >= 0 else -1
+            _walk(visit, i0, ady + 1, sa, sm, 2 * adx, 2 * ady, -ady if dy >= 0 else -ady - 1)
+        else:
+            sa = 1 if dx >= 0 else -1
+            sm = W if dy >= 0 else -W
+            _walk(visit, i0, adx + 1, sa, sm, 2 * ady, 2 * adx, -adx if dx >= 0 else -adx - 1)
+        if kind == RAY_HIT:
+            occupied[y1 * W + x1] += 1
+
+
+@numba.njit(cache=True, nogil=True)
+def cast_band(origin_cells, indptr, end_cells, end_kind, first, last, width, height, row_lo, row_hi, visit, over,
+              occupied, state):
+    """Global counters of frames ``first .. last - 1``, only the cells of rows ``[row_lo, row_hi)`` (in place).
+
+    ``visit`` (uint16) + :data:`UNIT` · ``over`` (int32) and ``occupied`` (int32) are row-major
+    (``iy * width + ix``); ``state`` = (rays left before the next spill, whether ``over`` was written).
+    """
     W = width
     H = height
-    for f in range(origin_cells.shape[0]):
+    whole = row_lo == 0 and row_hi == H
+    for f in range(first, last):
         x0 = origin_cells[f, 0]
         y0 = origin_cells[f, 1]
         inside = 0 <= x0 < W and 0 <= y0 < H
-        for e in range(indptr[f], indptr[f + 1]):
-            x1 = end_cells[e, 0]
-            y1 = end_cells[e, 1]
-            kind = end_kind[e]
-            in_band = row_lo <= y1 < row_hi
-            if kind == END_VISIT:
-                if in_band:
-                    _bump(visit, over, y1 * W + x1)
-                continue
-            _ray_in_band(x0, y0, x1, y1, inside, W, H, row_lo, row_hi, visit, over, visit_t, over_t)
-            if kind == RAY_HIT and in_band:
-                occupied[y1 * W + x1] += 1
+        e = indptr[f]
+        while e < indptr[f + 1]:
+            if state[0] == 0:
+                spill(visit, over, state, row_lo * W, row_hi * W)
+            stop = min(indptr[f + 1], e + state[0])
+            state[0] -= stop - e
+            if inside and whole:
+                _rays_inside(end_cells, end_kind, e, stop, x0, y0, W, visit, occupied)
+            else:
+                _rays(end_cells, end_kind, e, stop, x0, y0, inside, W, row_lo, row_hi, visit, occupied)
+            e = stop
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def cast_bands(origin_cells, indptr, end_cells, end_kind, width, height, bounds, visit, over, visit_t, over_t,
-               occupied):
-    """:func:`cast_band` on the row bands ``bounds[b]:bounds[b + 1]``, one per thread, into the same counters."""
+def cast_bands(origin_cells, indptr, end_cells, end_kind, width, height, bounds, visit, over, occupied, state, out):
+    """:func:`cast_band` of all frames on the row bands ``bounds[b]:bounds[b + 1]``, one per thread, into the
+    same buffers (``state[b]`` per band); each thread then writes its rows' counts into ``out`` (int32).
+    """
     for b in numba.prange(bounds.shape[0] - 1):
-        cast_band(origin_cells, indptr, end_cells, end_kind, width, height, bounds[b], bounds[b + 1], visit, over,
-                  visit_t, over_t, occupied)
+        lo, hi = bounds[b], bounds[b + 1]
+        cast_band(origin_cells, indptr, end_cells, end_kind, 0, origin_cells.shape[0], width, height, lo, hi, visit,
+                  over, occupied, state[b])
+        totals(out, visit, over, state[b], lo * width, hi * width, False)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def cast_chunks(origin_cells, indptr, end_cells, end_kind, width, height, visit, over, occupied, state):
+    """:func:`cast_band` on all rows, the frames split into ``len(visit)`` contiguous chunks, one per thread,
+    each into its own buffers.
+    """
+    n_chunks = visit.shape[0]
+    n_frames = origin_cells.shape[0]
+    for c in numba.prange(n_chunks):
+        cast_band(origin_cells, indptr, end_cells, end_kind, c * n_frames // n_chunks, (c + 1) * n_frames // n_chunks,
+                  width, height, 0, height, visit[c], over[c], occupied[c], state[c])
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def sum_chunks(out, visit, over, state, n_parts):
+    """``out`` (int32) = the counts of every chunk, summed, in ``n_parts`` contiguous parts, one per thread."""
+    size = out.shape[0]
+    for k in numba.prange(n_parts):
+        lo, hi = k * size // n_parts, (k + 1) * size // n_parts
+        for c in range(visit.shape[0]):
+            totals(out, visit[c], over[c], state[c], lo, hi, c > 0)

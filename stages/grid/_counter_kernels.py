@@ -3,23 +3,20 @@
 Used by :func:`stages.grid.cast_counters` (batch) and :class:`stages.online.IncrementalMapper` (kept
 between keyframes); the public entry points are :class:`CounterBuffers` and :func:`cast_frames_parallel`.
 
-Layout of the work, chosen for cache behaviour on large grids (a 1600 × 1600 grid of int32 is 10 MB,
-far more than a core's L2):
-
-- **Global counters**: every cell of every ray is counted. Shallow rays (|dx| ≥ |dy|) walk a row-major
-  ``visit`` array with unit stride; steep rays walk a *transposed* copy ``visit_t`` with unit stride
-  too, so no ray strides by a whole row per cell. The two are added at the end.
-- **uint16 counts**: visits are counted in uint16 (half the memory traffic of int32); a count that
-  wraps past 65535 adds one to an int32 overflow array at that cell (rare, and exact), and the total
-  is ``count + 65536 · overflow``.
+- **Global counters** (every cell of every ray counted): the kernels of :mod:`stages.grid._counter_bands`,
+  walked from the sensor in the row-major ``visit``, serially, in row bands of one set of buffers (each
+  thread counts the cells of its rows) or in chunks of frames with their own buffers.
+- **Counts**: visits are counted in uint16 (half the memory traffic of int32) with an int32 ``over`` part
+  in units of 4096: the total is ``visit + 4096 · over``. Global counters spill a count's multiples of
+  4096 into ``over`` every 61,440 rays (no check per cell; ``state`` keeps the budget); local counters
+  carry a count that wraps past 65535 as 16 units (rare, and exact).
 - **Local counters** (one vote per cell per frame): a ray only sets bits in a per-frame bitmap
   (``W·H/8`` bytes, which stays in L2), without a branch per cell; at the end of the frame the words
   inside the frame's bounding box are scanned, adding one vote per set bit to ``visit`` in memory
   order, and cleared. Hits go through a second bitmap, so a cell any ray of the frame hit gets one
   occupied vote ("occupied wins").
 - **Threads**: local counters split the frames into contiguous chunks, each with its own buffers; the
-  chunks are summed, so the result equals the serial one exactly (integer counts, no races). Global
-  counters split the rows into bands of one set of buffers instead (:mod:`stages.grid._counter_bands`).
+  chunks are summed, so the result equals the serial one exactly (integer counts, no races).
 
 Ray cells are the source system's Bresenham line (steep lines swapped, drawn from the left end,
 stepping when the slope error reaches one half), in exact integer arithmetic; both ends count as
@@ -45,15 +42,15 @@ _DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
 _DEBRUIJN_TABLE = np.array([0, 1, 48, 2, 57, 49, 28, 3, 61, 58, 50, 42, 38, 29, 17, 4, 62, 55, 59, 36, 53, 51, 43,
                             22, 45, 39, 33, 30, 24, 18, 12, 5, 63, 47, 56, 27, 60, 41, 37, 16, 54, 35, 52, 21, 44,
                             32, 23, 11, 46, 26, 40, 15, 34, 20, 31, 10, 25, 14, 19, 9, 13, 8, 7, 6], np.int64)
-_WRAP = 65536
+_UNIT = 4096  # the unit of the int32 overflow part of a count (that of stages.grid._counter_bands)
 
 
 @numba.njit(cache=True, inline="always")
 def _bump(counts, over, i):
-    """Add one to ``counts[i]`` in uint16, carrying a wrap into the int32 overflow array."""
+    """Add one to ``counts[i]`` in uint16, carrying a wrap into the int32 overflow array (65536 = 16 units)."""
     counts[i] = counts[i] + np.uint16(1)  # wraps at 65536 (this form compiles to a tight loop)
     if counts[i] == 0:
-        over[i] += 1
+        over[i] += 16
 
 
 @numba.njit(cache=True, inline="always")
@@ -123,39 +120,13 @@ def _flush_box(bits, x_lo, x_hi, y_lo, y_hi, width, counts, over, table):
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk_counts(counts, over, i, n, major_step, minor_step, d_major, d_minor):
-    """Add one to ``n`` cells of a Bresenham walk over flat indices."""
-    # as _walk_bits: the minor step selected without a branch
-    err = -d_major
-    two_minor = 2 * d_minor
-    step_err = 2 * d_minor - 2 * d_major
-    both = major_step + minor_step
-    for _ in range(n):
-        _bump(counts, over, np.uint64(i))
-        a = err + two_minor
-        b = err + step_err  # both candidates from err: a two-instruction dependency (add, cmov) per cell
-        step = a >= 0
-        err = b if step else a
-        i += both if step else major_step
-
-
-@numba.njit(cache=True, nogil=True)
-def _walk_clipped(x, y, n, shallow, xstep, ystep, d_major, d_minor, width, height, local, visit, over, visit_t,
-                  over_t, bits, touched, n_touched):
-    """Walk as :func:`_walk_counts` / :func:`_walk_bits` in (x, y), bounds-checking every cell.
-
-    For sensors outside the grid.
-    """
+def _walk_clipped(x, y, n, shallow, xstep, ystep, d_major, d_minor, width, height, bits, touched, n_touched):
+    """Walk as :func:`_walk_bits` in (x, y), bounds-checking every cell (for sensors outside the grid)."""
     err = 0
     for _ in range(n):
         if 0 <= x < width and 0 <= y < height:
             i = y * width + x
-            if local:
-                n_touched = _or_word(bits, touched, n_touched, i >> 6, np.uint64(1) << np.uint64(i & 63))
-            elif shallow:
-                _bump(visit, over, i)
-            else:
-                _bump(visit_t, over_t, x * height + y)
+            n_touched = _or_word(bits, touched, n_touched, i >> 6, np.uint64(1) << np.uint64(i & 63))
         if shallow:
             x += 1
         else:
@@ -171,15 +142,13 @@ def _walk_clipped(x, y, n, shallow, xstep, ystep, d_major, d_minor, width, heigh
 
 
 @numba.njit(cache=True, nogil=True)
-def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, width, height, local,  # noqa: C901
-                     visit, over, visit_t, over_t, occupied, seen, seen_touched, hit, hit_touched):
-    """Ray-cast frames ``first`` .. ``last - 1`` into flat counter buffers (serial, in place).
+def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, width, height, visit, over, occupied,
+                     seen, seen_touched, hit, hit_touched):
+    """Ray-cast frames ``first`` .. ``last - 1`` into flat local counter buffers (serial, in place).
 
-    ``visit`` (uint16) + 65536 · ``over`` (int32) and ``occupied`` (int32) are row-major
-    (``iy * width + ix``); ``visit_t``/``over_t`` are the transposed visit buffers (``ix * height + iy``)
-    that steep rays of the global model write to (unused with local counters). ``seen``/``hit`` are
-    zeroed bitmaps of ``ceil(width·height/64)`` words, ``*_touched`` int64 scratch of the same length;
-    they are left zeroed.
+    ``visit`` (uint16) + 4096 · ``over`` (int32) and ``occupied`` (int32) are row-major
+    (``iy * width + ix``). ``seen``/``hit`` are zeroed bitmaps of ``ceil(width·height/64)`` words,
+    ``*_touched`` int64 scratch of the same length; they are left zeroed.
     """
     W = width
     H = height
@@ -190,128 +159,82 @@ def cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, wid
         inside = 0 <= x0 < W and 0 <= y0 < H
         n_seen = 0
         n_hit = 0
-        bx_lo = min(max(x0, 0), W - 1)
-        bx_hi = bx_lo
-        by_lo = min(max(y0, 0), H - 1)
-        by_hi = by_lo
+        bx_lo = bx_hi = min(max(x0, 0), W - 1)
+        by_lo = by_hi = min(max(y0, 0), H - 1)
         for e in range(indptr[f], indptr[f + 1]):
             x1 = end_cells[e, 0]
             y1 = end_cells[e, 1]
             kind = end_kind[e]
             i_end = y1 * W + x1
-            if local:
-                bx_lo = min(bx_lo, x1)
-                bx_hi = max(bx_hi, x1)
-                by_lo = min(by_lo, y1)
-                by_hi = max(by_hi, y1)
+            bx_lo = min(bx_lo, x1)
+            bx_hi = max(bx_hi, x1)
+            by_lo = min(by_lo, y1)
+            by_hi = max(by_hi, y1)
+            if kind != END_VISIT:
+                dx = abs(x1 - x0)
+                dy = abs(y1 - y0)
+                shallow = dx >= dy
+                # walk from the left end (shallow) or the bottom end (steep), as the source's Bresenham does
+                if (shallow and x0 <= x1) or (not shallow and y0 <= y1):
+                    ax, ay, bx, by = x0, y0, x1, y1
+                else:
+                    ax, ay, bx, by = x1, y1, x0, y0
+                xstep = 1 if ax < bx else -1
+                ystep = 1 if ay < by else -1
+                d_major, d_minor = (dx, dy) if shallow else (dy, dx)
+                if not inside:
+                    n_seen = _walk_clipped(ax, ay, d_major + 1, shallow, xstep, ystep, d_major, d_minor, W, H, seen,
+                                           seen_touched, n_seen)
+                else:
+                    major, minor = (1, ystep * W) if shallow else (W, xstep)
+                    n_seen = _walk_bits(seen, seen_touched, n_seen, ay * W + ax, d_major + 1, major, minor, d_major,
+                                        d_minor)
             if kind == END_VISIT:
-                if local:
-                    n_seen = _or_word(seen, seen_touched, n_seen, i_end >> 6, np.uint64(1) << np.uint64(i_end & 63))
-                else:
-                    _bump(visit, over, i_end)
-                continue
-            dx = abs(x1 - x0)
-            dy = abs(y1 - y0)
-            shallow = dx >= dy
-            # walk from the left end (shallow) or the bottom end (steep), as the source's Bresenham does
-            if (shallow and x0 <= x1) or (not shallow and y0 <= y1):
-                ax, ay, bx, by = x0, y0, x1, y1
-            else:
-                ax, ay, bx, by = x1, y1, x0, y0
-            xstep = 1 if ax < bx else -1
-            ystep = 1 if ay < by else -1
-            d_major, d_minor = (dx, dy) if shallow else (dy, dx)
-            if not inside:
-                n_seen = _walk_clipped(ax, ay, d_major + 1, shallow, xstep, ystep, d_major, d_minor, W, H, local,
-                                       visit, over, visit_t, over_t, seen, seen_touched, n_seen)
-            elif local:
-                major, minor = (1, ystep * W) if shallow else (W, xstep)
-                n_seen = _walk_bits(seen, seen_touched, n_seen, ay * W + ax, d_major + 1, major, minor, d_major,
-                                    d_minor)
-            elif shallow:
-                _walk_counts(visit, over, ay * W + ax, d_major + 1, 1, ystep * W, d_major, d_minor)
-            else:  # steep rays walk the transposed buffer with unit stride
-                _walk_counts(visit_t, over_t, ax * H + ay, d_major + 1, 1, xstep * H, d_major, d_minor)
-            if kind == RAY_HIT:
-                if local:
-                    n_hit = _or_word(hit, hit_touched, n_hit, i_end >> 6, np.uint64(1) << np.uint64(i_end & 63))
-                else:
-                    occupied[i_end] += 1
-        if local:
-            if inside:
-                _flush_box(seen, bx_lo, bx_hi, by_lo, by_hi, W, visit, over, table)
-            else:
-                _flush(seen, seen_touched, n_seen, visit, over, table, True)
-            _flush(hit, hit_touched, n_hit, occupied, over, table, False)
+                n_seen = _or_word(seen, seen_touched, n_seen, i_end >> 6, np.uint64(1) << np.uint64(i_end & 63))
+            elif kind == RAY_HIT:
+                n_hit = _or_word(hit, hit_touched, n_hit, i_end >> 6, np.uint64(1) << np.uint64(i_end & 63))
+        if inside:
+            _flush_box(seen, bx_lo, bx_hi, by_lo, by_hi, W, visit, over, table)
+        else:
+            _flush(seen, seen_touched, n_seen, visit, over, table, True)
+        _flush(hit, hit_touched, n_hit, occupied, over, table, False)
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def _cast_parallel(origin_cells, indptr, end_cells, end_kind, width, height, local, visit, over, visit_t, over_t,
-                   occupied, seen, seen_touched, hit, hit_touched):
+def _cast_parallel(origin_cells, indptr, end_cells, end_kind, width, height, visit, over, occupied, seen, seen_touched,
+                   hit, hit_touched):
     n_chunks = visit.shape[0]
     n_frames = origin_cells.shape[0]
     for c in numba.prange(n_chunks):
         cast_frames_into(origin_cells, indptr, end_cells, end_kind, c * n_frames // n_chunks,
-                         (c + 1) * n_frames // n_chunks, width, height, local, visit[c], over[c], visit_t[c],
-                         over_t[c], occupied[c], seen[c], seen_touched[c], hit[c], hit_touched[c])
-
-
-@numba.njit(cache=True, nogil=True)
-def _add_counts(out, visit, over, visit_t, over_t, width, height, carry, t_lo, t_hi):
-    """``out`` (row-major int32) = the chunks' row-major and transposed uint16 counts (+ 65536 · overflow).
-
-    Rows of 64 × 64 tiles ``t_lo .. t_hi - 1``, a tile at a time, so that the transposed buffers are read
-    a cache line at a time.
-    """
-    for c in range(visit.shape[0]):
-        vc, oc, vtc, otc = visit[c], over[c], visit_t[c], over_t[c]
-        for t in range(t_lo, t_hi):
-            for x0 in range(0, width, 64):
-                for y in range(t * 64, min(t * 64 + 64, height)):
-                    for x in range(x0, min(x0 + 64, width)):
-                        i = y * width + x
-                        j = x * height + y
-                        v = np.int32(vc[i]) + np.int32(vtc[j])
-                        if carry:
-                            v += (oc[i] + otc[j]) * _WRAP
-                        out[i] = v if c == 0 else out[i] + v
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _add_counts_parallel(out, visit, over, visit_t, over_t, width, height, carry, n_parts):
-    """:func:`_add_counts` on all the tile rows in ``n_parts`` contiguous parts, one per thread."""
-    n_tiles = (height + 63) // 64
-    for k in numba.prange(n_parts):
-        _add_counts(out, visit, over, visit_t, over_t, width, height, carry, k * n_tiles // n_parts,
-                    (k + 1) * n_tiles // n_parts)
+                         (c + 1) * n_frames // n_chunks, width, height, visit[c], over[c], occupied[c], seen[c],
+                         seen_touched[c], hit[c], hit_touched[c])
 
 
 def _total(visit16: np.ndarray, over: np.ndarray) -> np.ndarray:
     total = visit16.astype(np.int32)
     if over.any():
-        total += over * _WRAP
+        total += over * _UNIT
     return total
 
 
 class CounterBuffers:
     """Flat counter buffers of one grid (uint16 visits with int32 overflow, int32 hits, bitmaps).
 
-    Used by the batch kernel (one chunk per thread) and by the online mapper (kept between keyframes). A row
-    per chunk: ``visit`` uint16, ``over``, ``occupied`` int32 (``W·H``); global: ``visit_t`` / ``over_t`` (``W·H``),
-    local: bitmaps ``seen`` / ``hit`` (uint64, ``ceil(W·H / 64)`` words) and int64 touched lists; unused: 1.
+    Used by the batch kernel (one per thread) and by the online mapper (kept between keyframes).
     """
 
     def __init__(self, width: int, height: int, local: bool, chunks: int = 1) -> None:
+        from ._counter_bands import new_state
+
         self.width, self.height, self.local = int(width), int(height), bool(local)
         size = self.width * self.height
         n_words = (size + 63) >> 6 if local else 1
-        transposed = 1 if local else size
         # allocated by NumPy, which asks for transparent huge pages on large arrays (fewer TLB misses)
         self.visit = np.zeros((chunks, size), np.uint16)
         self.over = np.zeros((chunks, size), np.int32)
-        self.visit_t = np.zeros((chunks, transposed), np.uint16)
-        self.over_t = np.zeros((chunks, transposed), np.int32)
         self.occupied = np.zeros((chunks, size), np.int32)
+        self.state = new_state(chunks)  # global counters: rays left before a spill, whether over was written
         self.seen = np.zeros((chunks, n_words), np.uint64)
         self.hit = np.zeros((chunks, n_words), np.uint64)
         self.seen_touched = np.empty((chunks, n_words), np.int64)
@@ -319,22 +242,33 @@ class CounterBuffers:
 
     def cast(self, origin_cells, indptr, end_cells, end_kind, first: int, last: int) -> None:
         """Cast frames ``first`` .. ``last - 1`` serially into chunk 0."""
-        cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, self.width, self.height,
-                         self.local, self.visit[0], self.over[0], self.visit_t[0], self.over_t[0], self.occupied[0],
-                         self.seen[0], self.seen_touched[0], self.hit[0], self.hit_touched[0])
+        if self.local:
+            cast_frames_into(origin_cells, indptr, end_cells, end_kind, first, last, self.width, self.height,
+                             self.visit[0], self.over[0], self.occupied[0], self.seen[0], self.seen_touched[0],
+                             self.hit[0], self.hit_touched[0])
+        else:
+            from ._counter_bands import cast_band
+
+            cast_band(origin_cells, indptr, end_cells, end_kind, first, last, self.width, self.height, 0, self.height,
+                      self.visit[0], self.over[0], self.occupied[0], self.state[0])
 
     def cast_parallel(self, origin_cells, indptr, end_cells, end_kind) -> None:
         """Cast all frames, split into contiguous chunks, one per thread."""
-        _cast_parallel(origin_cells, indptr, end_cells, end_kind, self.width, self.height, self.local, self.visit,
-                       self.over, self.visit_t, self.over_t, self.occupied, self.seen, self.seen_touched, self.hit,
-                       self.hit_touched)
+        if self.local:
+            _cast_parallel(origin_cells, indptr, end_cells, end_kind, self.width, self.height, self.visit, self.over,
+                           self.occupied, self.seen, self.seen_touched, self.hit, self.hit_touched)
+        else:
+            from ._counter_bands import cast_chunks
+
+            cast_chunks(origin_cells, indptr, end_cells, end_kind, self.width, self.height, self.visit, self.over,
+                        self.occupied, self.state)
 
     def counters(self, copy: bool = True, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Return (visit, occupied) as (height, width) int32, summed over the chunks.
 
         With ``copy=False`` and one chunk, ``occupied`` is a view of the buffer (for a last call).
-        The global counters' transposed part is added back on ``max(chunks, threads)`` parts: one part
-        serially over the tile rows ``0 .. ceil(height / 64)``, more in parallel.
+        ``threads``: global counters are summed serially for one chunk on one thread, else in parallel in
+        ``max(chunks, threads)`` parts.
         """
         h, w = self.height, self.width
         if self.local:
@@ -342,14 +276,14 @@ class CounterBuffers:
             for c in range(len(self.visit)):
                 visit += _total(self.visit[c], self.over[c]).reshape(h, w)
         else:
+            from ._counter_bands import sum_chunks, totals
+
             visit = np.empty((h, w), np.int32)
-            args = (visit.reshape(-1), self.visit, self.over, self.visit_t, self.over_t, w, h,
-                    bool(self.over.any() or self.over_t.any()))
             parts = max(len(self.visit), threads)
             if parts == 1:
-                _add_counts(*args, 0, (h + 63) // 64)
+                totals(visit.reshape(-1), self.visit[0], self.over[0], self.state[0], 0, w * h, False)
             else:
-                _add_counts_parallel(*args, parts)
+                sum_chunks(visit.reshape(-1), self.visit, self.over, self.state, parts)
         if not copy and len(self.occupied) == 1:
             return visit, self.occupied[0].reshape(h, w)
         return visit, self.occupied.sum(axis=0, dtype=np.int32).reshape(h, w)
@@ -358,14 +292,18 @@ class CounterBuffers:
         """Replace the contents with given (height, width) counters (chunk 0; other chunks cleared)."""
         self.clear()
         flat = np.asarray(visit, np.int64).ravel()
-        self.visit[0] = (flat % _WRAP).astype(np.uint16)
-        self.over[0] = (flat // _WRAP).astype(np.int32)
+        self.visit[0] = (flat % _UNIT).astype(np.uint16)
+        self.over[0] = (flat // _UNIT).astype(np.int32)
+        self.state[0, 1] = self.over[0].any()
         self.occupied[0] = np.asarray(occupied, np.int32).ravel()
 
     def clear(self) -> None:
         """Zero every counter (the bitmaps are left zeroed by the kernels themselves)."""
-        for array in (self.visit, self.over, self.visit_t, self.over_t, self.occupied):
+        from ._counter_bands import BUDGET
+
+        for array in (self.visit, self.over, self.occupied):
             array[:] = 0
+        self.state[:] = (BUDGET, 0)
 
 
 def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, height: int, local: bool,
@@ -376,9 +314,7 @@ def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, 
     ``row_bands`` (global counters) picks the scheme; by default bands when there are no more rays than
     grid cells. Each band's thread walks every ray, so with many short rays on a small grid (W2: 3 rays
     a cell) the per-ray set-up outweighs the per-thread buffers and their sum that bands save (W1: 0.16).
-    Bands need global counters, ``n_chunks > 1`` and ``height >= 2 · n_chunks``; else ``n_chunks`` chunks (same
-    counts). Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom; ``occupied`` is the
-    buffer itself, not a copy, when there is one set of buffers (bands, or one chunk).
+    Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom.
     """
     if row_bands is None:
         row_bands = len(end_cells) <= width * height
@@ -386,11 +322,12 @@ def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, 
         buffers = CounterBuffers(width, height, local, chunks=n_chunks)
         buffers.cast_parallel(origin_cells, indptr, end_cells, end_kind)
         return buffers.counters(copy=False)
-    from ._counter_bands import cast_bands
+    from ._counter_bands import cast_bands, new_state
     from .logodds_state import _row_bands
 
     buffers = CounterBuffers(width, height, False)
     bounds = _row_bands(origin_cells, indptr, end_cells, 0, height, n_chunks)
+    visit = np.empty((height, width), np.int32)
     cast_bands(origin_cells, indptr, end_cells, end_kind, width, height, bounds, buffers.visit[0], buffers.over[0],
-               buffers.visit_t[0], buffers.over_t[0], buffers.occupied[0])
-    return buffers.counters(copy=False, threads=n_chunks)
+               buffers.occupied[0], new_state(len(bounds) - 1), visit.reshape(-1))
+    return visit, buffers.occupied[0].reshape(height, width)
