@@ -2,6 +2,8 @@
 
 Every scene is one row of 1 m cells, x from 0 to 10 (cell k spans x k … k + 1), the floor at z = 0, written
 out cell by cell as F (free), O (occupied) and U (unknown) after ``post.probability`` / ``post.threshold``.
+Run alone, the first test takes about 4 s: it loads numba's cached counter kernels (the suite has loaded them
+by then, in tests/test_free_space.py); every scene itself takes milliseconds.
 """
 
 from __future__ import annotations
