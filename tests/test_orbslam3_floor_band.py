@@ -134,3 +134,16 @@ def test_footprint_radius_is_off_by_default():
     assert default["cloud"].point_class[parts["lone"]] == OBSTACLE and default["report"]["footprint"] == 0
     cleared = run_floor_band({"cloud": cloud}, FloorBandParams(footprint_radius=0.5))  # 0.8 m
     assert cleared["cloud"].point_class[parts["lone"]] == IGNORED and cleared["report"]["footprint"] >= 2
+
+
+@pytest.mark.parametrize("height", [1.3, 0.5])
+def test_the_synthetic_building_gives_back_its_camera_height(height):
+    """The demo's sparse feature map (load.synthetic's generator, no depth frames): the floor's features
+    are the densest layer below the cameras, so the camera height comes back. The first case takes 2–4 s:
+    importing the generator's modules (shared with tests/test_scene.py in a whole run); the maps take 0.1 s."""
+    from stages.synthetic.generate import generate
+
+    cloud = generate(seed=0, frames=20, keyframes=10, make_scans=False, make_depth=False,
+                     camera_height=height).cloud
+    found, _ = camera_height(point_drops(cloud))
+    assert found == pytest.approx(height, rel=0.05)
