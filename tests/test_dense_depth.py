@@ -116,3 +116,40 @@ def test_column_free_bottom_needs_column_free_space() -> None:
     assert params(free_space="column", column_free="bottom").column_free == "bottom"
     with pytest.raises(ValidationError, match="column_free 'bottom' needs free_space: column"):
         params(free_space="band", column_free="bottom")
+
+
+def test_the_slab_kernel_grouping_beams_by_end_cell_changes_no_update() -> None:
+    """Many beams of a frame end in one cell (block-median points of neighbouring pixels): the kernel walks
+    each (end cell, end slab, kind) group's line once, OR-ing its beams' slabs per cell. Against every beam
+    walked on its own, and against the beams of each frame shuffled, the state is the same to the bit."""
+    from stages.grid._slab_logodds_kernels import slab_logodds_kernel
+    from stages.grid.band import _beams_by_frame, _cloud_beams_3d
+
+    rng = np.random.default_rng(3)
+    n_frames, per_frame = 6, 500
+    sensors = np.column_stack([rng.uniform(1.0, 3.0, (n_frames, 2)), rng.choice([1.3, 0.45, 0.0], n_frames)])
+    points = np.column_stack([rng.uniform(0.0, 4.0, (n_frames * per_frame, 2)).round(1)  # few end cells
+                              + rng.normal(0.0, 0.02, (n_frames * per_frame, 2)),
+                              rng.choice([0.0, 0.15, 0.3, 0.5, 0.9], n_frames * per_frame)])
+    points[::7, :2] = sensors[np.arange(0, n_frames * per_frame, 7) // per_frame, :2]  # beams down the sensor's cell
+    points[1::50] = points[::50]  # identical end points
+    frame = np.repeat(np.arange(n_frames, dtype=np.int32), per_frame)
+    cls = np.where(points[:, 2] < 0.1, GROUND, OBSTACLE).astype(np.uint8)
+    geometry = GridGeometry(0.0, 0.0, 0.1, 40, 40)
+
+    def run(cloud, grouped):
+        indptr, *arrays = _beams_by_frame(cloud, geometry, _cloud_beams_3d(cloud, z_max=6.0, clear_range=6.0))
+        logodds, stamp = np.zeros(40 * 40 * 5), np.full(40 * 40 * 5, -1, np.int32)
+        counts = slab_logodds_kernel(arrays[0], arrays[1], indptr, *arrays[2:], logodds, stamp, 40, 40, 0, 0.85,
+                                     -0.4, 0.5, -2.0, 3.5, 0.1, 0.6, 5, True, 1, grouped)
+        return logodds, stamp, counts
+
+    order = np.lexsort((rng.random(len(points)), frame))  # each frame's points shuffled
+    poses = (np.zeros(n_frames), sensors, np.repeat(np.eye(3)[None], n_frames, 0))
+    clouds = [PointMap(*poses, pts, c, frame, np.arange(len(points), dtype=np.int32))
+              for pts, c in ((points, cls), (points[order], cls[order]))]
+    grouped, alone, shuffled = run(clouds[0], True), run(clouds[0], False), run(clouds[1], True)
+    assert grouped[2][0] > 0 and grouped[2][1] > 0
+    for other in (alone, shuffled):
+        assert np.array_equal(grouped[0], other[0]) and np.array_equal(grouped[1], other[1])
+        assert tuple(grouped[2]) == tuple(other[2])

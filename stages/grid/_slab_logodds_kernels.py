@@ -56,15 +56,10 @@ def _band_cells(p0a, p1a, z0, z1, z_lo, z_hi, ax0, ax1, a_end):
 
 
 @numba.njit(cache=True, nogil=True)
-def _beam_tally(p, f, e, origin_cells, origin_cont, end_cells, end_cont, kind, width, height,  # noqa: C901
-                half_alpha, z_lo, z_hi, n, ground_end, hits, stamp, touched, n_touched, tag):
-    """Pass ``p`` of beam ``e`` of frame ``f``: the (slab, cell) pairs it hits (p = 0) or passes (p = 1).
-
-    Pass 0 counts a return's end cell and the cells of its line within ``half_alpha`` cells of it in the
-    slab of the return's height; pass 1 counts the cells of the line nearer than ``distance - half_alpha``
-    (a return, kind 0) or all of them (kind 1) in the slabs the segment crosses there, and the end cell of
-    a kind-1 beam in the slab of its height (without ``ground_end``: like its other cells). Returns the
-    new number of touched (slab, cell) pairs.
+def _hit_tally(f, e, origin_cells, end_cells, end_cont, width, height, half_alpha, z_lo, z_hi, n, hits, stamp,
+               touched, n_touched, tag):
+    """The (slab, cell) pairs return ``e`` of frame ``f`` hits: its end cell and the cells of its line within
+    ``half_alpha`` cells of it, in the slab of the return's height. Returns the new number of touched pairs.
     """
     ox = origin_cells[f, 0]
     oy = origin_cells[f, 1]
@@ -74,88 +69,211 @@ def _beam_tally(p, f, e, origin_cells, origin_cont, end_cells, end_cont, kind, w
     dxf = float(ex - ox)
     dyf = float(ey - oy)
     zc = math.sqrt(dxf * dxf + dyf * dyf)
-    if p == 0:
-        if 0 <= ex < width and 0 <= ey < height:
-            n_touched = _tally(hits, stamp, touched, n_touched, (ey * width + ex) * n + s_end, tag, True)
-        if half_alpha <= 0.0 or zc == 0.0:
-            return n_touched
-        x1 = int(math.floor(ex + half_alpha * dxf / zc + 0.5))
-        y1 = int(math.floor(ey + half_alpha * dyf / zc + 0.5))
-    else:
-        x1, y1 = ex, ey
+    if 0 <= ex < width and 0 <= ey < height:
+        n_touched = _tally(hits, stamp, touched, n_touched, (ey * width + ex) * n + s_end, tag, True)
+    if half_alpha <= 0.0 or zc == 0.0:
+        return n_touched
+    x1 = int(math.floor(ex + half_alpha * dxf / zc + 0.5))
+    y1 = int(math.floor(ey + half_alpha * dyf / zc + 0.5))
     steep, ax0, ay0, ax1, ddx, ddy, ystep = _line(ox, oy, x1, y1)
     a_end = ey if steep else ex
-    axis = 1 if steep else 0
     reach = int(math.ceil(1.5 * half_alpha)) + 2
-    if p == 0:
-        a_lo = max(ax0, a_end - reach)
-        a_hi = min(ax1, a_end + reach)
-    else:
-        a_lo, a_hi = _band_cells(origin_cont[f, axis], end_cont[e, axis], origin_cont[f, 2], end_cont[e, 2], z_lo,
-                                 z_hi, ax0, ax1, a_end)
-    for a in range(a_lo, a_hi + 1):
+    for a in range(max(ax0, a_end - reach), min(ax1, a_end + reach) + 1):
         minor = ay0 + ystep * ((2 * ddy * (a - ax0) + ddx) // (2 * ddx)) if ddx > 0 else ay0
+        cx, cy = (minor, a) if steep else (a, minor)
+        if not (0 <= cx < width and 0 <= cy < height) or (cx == ex and cy == ey):
+            continue
+        qx = float(cx - ox)
+        qy = float(cy - oy)
+        if abs(math.sqrt(qx * qx + qy * qy) - zc) <= half_alpha:
+            n_touched = _tally(hits, stamp, touched, n_touched, (cy * width + cx) * n + s_end, tag, True)
+    return n_touched
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _boundary(j, p0a, d, z0, dz, z_lo, h, n):
+    """The segment's parameter at the cell border ``j`` (major axis), its height there and the slab of it."""
+    t = (float(j) - p0a) / d
+    z = z0 + min(1.0, max(0.0, t)) * dz
+    return t, z, slab_of(z, z_lo, h, n)
+
+
+#: uint64 ones of the slab bit masks (a cell's slabs, bit ``s`` for slab ``s``: at most 64 slabs)
+ONE = np.uint64(1)
+TWO = np.uint64(2)
+
+
+@numba.njit(cache=True, nogil=True)
+def _beam_masks(f, e, origin_cont, end_cont, axis, ax0, ax1, a_end, major_n, z_lo, z_hi, n, masks):
+    """OR the slabs beam ``e`` of frame ``f`` passes over each cell of its line into ``masks[a]`` (``a``: the
+    major-axis cell, bit ``s``: slab ``s``), within the band range of :func:`_band_cells` clipped to the grid's
+    ``0 … major_n - 1``; return that range.
+
+    The same slabs as :func:`~stages.grid._slab_kernels.slab_span` cell by cell, with the same floating-point
+    operations: each cell border's parameter, height and slab are computed once and shared by the two cells it
+    separates (``slab_span``'s clamping changes nothing but at a cell the segment only grazes, which calls it).
+    """
+    p0a, p1a, z0, z1 = origin_cont[f, axis], end_cont[e, axis], origin_cont[f, 2], end_cont[e, 2]
+    a_lo, a_hi = _band_cells(p0a, p1a, z0, z1, z_lo, z_hi, ax0, ax1, a_end)
+    a_lo = max(a_lo, 0)
+    a_hi = min(a_hi, major_n - 1)
+    h = (z_hi - z_lo) / n
+    d = p1a - p0a
+    dz = z1 - z0
+    stepped = abs(d) >= 1e-12
+    t1, zb, sb = _boundary(a_lo, p0a, d, z0, dz, z_lo, h, n) if stepped else (0.0, 0.0, 0)
+    for a in range(a_lo, a_hi + 1):
+        t0, za, sa = t1, zb, sb
+        if stepped:
+            t1, zb, sb = _boundary(a + 1, p0a, d, z0, dz, z_lo, h, n)
+        if not stepped or min(t0, t1) > 1.0 or max(t0, t1) < 0.0:
+            s_lo, s_hi = slab_span(float(a), p0a, p1a, z0, z1, z_lo, z_hi, n)
+        elif max(za, zb) < z_lo or min(za, zb) > z_hi:
+            continue
+        else:
+            s_lo, s_hi = min(sa, sb), max(sa, sb)
+        if s_lo <= s_hi:
+            masks[a] |= (TWO << np.uint64(s_hi)) - (ONE << np.uint64(s_lo))
+    return a_lo, a_hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_tally(f, e, origin_cells, end_cells, s_end, kind, width, height, half_alpha, n, ground_end, masks,
+                 a_lo, a_hi, hits, stamp, touched, n_touched, tag):
+    """Tally the passes of a group of beams of frame ``f`` that end in beam ``e``'s cell (kind ``kind``, end slab
+    ``s_end``): over the cells ``a_lo … a_hi`` of their common line, the slabs of ``masks`` (cleared on the way)
+    of the cells nearer than ``distance - half_alpha`` (a return, kind 0) or all of them (kind 1), and the end
+    cell of kind 1 in ``s_end`` (without ``ground_end``: its mask, as the other cells). The Bresenham minor
+    coordinate is stepped, not divided. Returns the new number of touched (slab, cell) pairs.
+    """
+    ox = origin_cells[f, 0]
+    oy = origin_cells[f, 1]
+    ex = end_cells[e, 0]
+    ey = end_cells[e, 1]
+    dxf = float(ex - ox)
+    dyf = float(ey - oy)
+    zc = math.sqrt(dxf * dxf + dyf * dyf)
+    steep, ax0, ay0, ax1, ddx, ddy, ystep = _line(ox, oy, ex, ey)
+    a_end = ey if steep else ex
+    reach = int(math.ceil(1.5 * half_alpha)) + 2
+    num = 2 * ddy * (a_lo - ax0) + ddx
+    quo = num // (2 * ddx) if ddx > 0 else 0
+    rem = num - quo * 2 * ddx
+    for a in range(a_lo, a_hi + 1):
+        minor = ay0 + ystep * quo
+        rem += 2 * ddy
+        if rem >= 2 * ddx and ddx > 0:
+            rem -= 2 * ddx
+            quo += 1
+        m = masks[a]
+        masks[a] = 0
         cx, cy = (minor, a) if steep else (a, minor)
         if not (0 <= cx < width and 0 <= cy < height):
             continue
-        is_end = cx == ex and cy == ey
         i = cy * width + cx
-        q = zc - reach - 1.0  # far enough from the return: the exact distance matters within reach only
-        if abs(a - a_end) <= reach:
-            qx = float(cx - ox)
-            qy = float(cy - oy)
-            q = math.sqrt(qx * qx + qy * qy)
-        if p == 0:
-            if not is_end and abs(q - zc) <= half_alpha:
-                n_touched = _tally(hits, stamp, touched, n_touched, i * n + s_end, tag, True)
-            continue
-        if is_end and (kind == 0 or ground_end):
+        if cx == ex and cy == ey and (kind == 0 or ground_end):
             if kind == 1:
                 n_touched = _tally(hits, stamp, touched, n_touched, i * n + s_end, tag, False)
             continue
-        if kind == 0 and q >= zc - half_alpha:
-            continue
-        s_lo, s_hi = slab_span(float(a), origin_cont[f, axis], end_cont[e, axis], origin_cont[f, 2],
-                               end_cont[e, 2], z_lo, z_hi, n)
-        for s in range(s_lo, s_hi + 1):
-            n_touched = _tally(hits, stamp, touched, n_touched, i * n + s, tag, False)
+        if kind == 0 and abs(a - a_end) <= reach:
+            qx = float(cx - ox)
+            qy = float(cy - oy)
+            if math.sqrt(qx * qx + qy * qy) >= zc - half_alpha:
+                continue
+        s = 0
+        while m != 0:
+            if m & ONE:
+                n_touched = _tally(hits, stamp, touched, n_touched, i * n + s, tag, False)
+            m >>= ONE
+            s += 1
     return n_touched
 
 
 @numba.njit(cache=True, nogil=True)
 def _frame_tally(f, indptr, origin_cells, origin_cont, end_cells, end_cont, end_kind, width, height, half_alpha,
-                 z_lo, z_hi, n, ground_end, hits, stamp, touched, tag):
-    """Collect frame ``f``'s touched (slab, cell) pairs into ``touched`` (their hits in ``hits``); return how many."""
+                 z_lo, z_hi, n, ground_end, hits, stamp, touched, tag, masks, grouped=True):
+    """Collect frame ``f``'s touched (slab, cell) pairs into ``touched`` (their hits in ``hits``); return how many.
+
+    The frame's beams are grouped by (end cell, end slab, kind) (sorted by that key; the order of a frame's
+    beams changes nothing, each (slab, cell) being updated once per frame): a group's beams walk the same
+    Bresenham line and make the same hits, so its hits are tallied once (:func:`_hit_tally`), its passes'
+    slabs OR-ed per cell (:func:`_beam_masks`) and tallied in one walk (:func:`_group_tally`). Exact: the same
+    pairs as beam by beam (``grouped=False``: every beam its own group).
+    """
+    e0 = indptr[f]
+    m = indptr[f + 1] - e0
+    if m == 0:
+        return 0
+    h = (z_hi - z_lo) / n
+    x_lo = end_cells[e0:e0 + m, 0].min()
+    y_lo = end_cells[e0:e0 + m, 1].min()
+    nx = end_cells[e0:e0 + m, 0].max() - x_lo + 1
+    ny = end_cells[e0:e0 + m, 1].max() - y_lo + 1
+    keys = np.empty(m, np.int64)
+    group = grouped and nx < 2 ** 20 and ny < 2 ** 20
+    for k in range(m):
+        e = e0 + k
+        if group:
+            keys[k] = (((end_cells[e, 0] - x_lo) * ny + end_cells[e, 1] - y_lo) * n
+                       + slab_of(end_cont[e, 2], z_lo, h, n)) * 2 + end_kind[e]
+        else:
+            keys[k] = k
+    order = np.argsort(keys)
+    ox = origin_cells[f, 0]
+    oy = origin_cells[f, 1]
     n_touched = 0
-    for p in range(2):
-        for e in range(indptr[f], indptr[f + 1]):
-            kind = end_kind[e]
-            if p == 0 and kind != 0:
-                continue
-            n_touched = _beam_tally(p, f, e, origin_cells, origin_cont, end_cells, end_cont, kind, width, height,
-                                    half_alpha, z_lo, z_hi, n, ground_end, hits, stamp, touched, n_touched, tag)
+    k = 0
+    while k < m:
+        e = e0 + order[k]
+        key = keys[order[k]]
+        kind = end_kind[e]
+        ex = end_cells[e, 0]
+        ey = end_cells[e, 1]
+        if kind == 0:
+            n_touched = _hit_tally(f, e, origin_cells, end_cells, end_cont, width, height, half_alpha, z_lo, z_hi,
+                                   n, hits, stamp, touched, n_touched, tag)
+        steep, ax0, ay0, ax1, ddx, ddy, ystep = _line(ox, oy, ex, ey)
+        a_end = ey if steep else ex
+        axis = 1 if steep else 0
+        major_n = height if steep else width
+        g_lo = major_n
+        g_hi = -1
+        j = k
+        while j < m and keys[order[j]] == key:
+            lo, hi = _beam_masks(f, e0 + order[j], origin_cont, end_cont, axis, ax0, ax1, a_end, major_n, z_lo, z_hi,
+                                 n, masks)
+            if lo <= hi:
+                g_lo = min(g_lo, lo)
+                g_hi = max(g_hi, hi)
+            j += 1
+        if g_lo <= g_hi:
+            n_touched = _group_tally(f, e, origin_cells, end_cells, slab_of(end_cont[e, 2], z_lo, h, n), kind, width,
+                                     height, half_alpha, n, ground_end, masks, g_lo, g_hi, hits, stamp, touched,
+                                     n_touched, tag)
+        k = j
     return n_touched
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def slab_logodds_kernel(origin_cells, origin_cont, indptr, end_cells, end_cont, end_kind, logodds, stamp,
                         width, height, frame_offset, d_occ, d_free, half_alpha, l_min, l_max, z_lo, z_hi, n,
-                        ground_end=True, lanes=1):
+                        ground_end=True, lanes=1, grouped=True):
     """Log-odds ray variant with slab free space, on flat ``logodds`` / ``stamp`` of ``H · W · n`` (cell-major:
     slab ``s`` of cell ``i`` at ``i · n + s``, so a ray cell's slabs are neighbours in memory).
 
-    As :func:`stages.grid._band_kernels.band_logodds_kernel`, per slab (:func:`_beam_tally`: the hits and
-    the passes of each beam, collected per frame). Each frame updates each (slab, cell) it touches once:
-    occupied when one of its beams ends there (occupied wins, as the band kernel), else free. ``lanes``
-    frames are collected at a time in parallel, each into its own buffers, and applied in frame order (with
-    clamping the order matters), so the result is the same for any number of lanes. ``stamp`` holds the last
-    frame that touched a (slab, cell) (-1: never). Returns ``(n_occupied, n_free)`` updates.
+    As :func:`stages.grid._band_kernels.band_logodds_kernel`, per slab (:func:`_frame_tally`: the hits and
+    the passes of each frame's beams, collected per frame; ``n`` at most 64). Each frame updates each (slab,
+    cell) it touches once: occupied when one of its beams ends there (occupied wins, as the band kernel), else
+    free. ``lanes`` frames are collected at a time in parallel, each into its own buffers, and applied in frame
+    order (with clamping the order matters), so the result is the same for any number of lanes. ``stamp``
+    holds the last frame that touched a (slab, cell) (-1: never). Returns ``(n_occupied, n_free)`` updates.
     """
     size = width * height * n
     hits = np.zeros((lanes, size), np.uint8)
     seen = np.full((lanes, size), -1, np.int32)
     touched = np.empty((lanes, size), np.int32)
     counts = np.zeros(lanes, np.int64)
+    masks = np.zeros((lanes, max(width, height)), np.uint64)
     n_frames = origin_cells.shape[0]
     n_occ = 0
     n_free = 0
@@ -165,7 +283,8 @@ def slab_logodds_kernel(origin_cells, origin_cont, indptr, end_cells, end_cont, 
             if f0 + lane < n_frames:
                 counts[lane] = _frame_tally(f0 + lane, indptr, origin_cells, origin_cont, end_cells, end_cont,
                                             end_kind, width, height, half_alpha, z_lo, z_hi, n, ground_end,
-                                            hits[lane], seen[lane], touched[lane], frame_offset + f0 + lane)
+                                            hits[lane], seen[lane], touched[lane], frame_offset + f0 + lane,
+                                            masks[lane], grouped)
         for lane in range(lanes):
             for k in range(counts[lane]):
                 i = touched[lane, k]

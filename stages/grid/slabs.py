@@ -255,7 +255,7 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
     z_lo, z_hi : float
         The band, map z (:func:`~stages.grid.band.band_limits`).
     n_slabs : int
-        Slabs of equal height the band is split into.
+        Slabs of equal height the band is split into (1 … 64).
     l_occ, l_free, l0, alpha, z_max, clear_range, l_min, l_max, progress
         As :func:`~stages.grid.map_logodds`.
     ground_end : bool
@@ -289,27 +289,16 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
     ([0.0, 0.0, -1.0, 1.0], [False, False, True, True], 1, 1)
     """
     _check(geometry, z_lo, z_hi, n_slabs)
+    if n_slabs > 64:
+        raise ValueError(f"n_slabs must be <= 64 for log-odds (got {n_slabs}): a cell's slabs are one 64-bit mask")
     clear = z_max if clear_range is None else clear_range
     lanes = default_threads() if threads is None else max(1, int(threads))
     beams = _cloud_beams_3d(cloud, z_max=z_max, clear_range=clear)
-    indptr, origin, origin_cont, end_cells, end_cont, kind = _beams_by_frame(cloud, geometry, beams)
-    size = geometry.width * geometry.height * n_slabs
-    logodds = np.full(size, l0, np.float64)
-    stamp = np.full(size, -1, np.int32)
-    n_occ = n_free = 0
     start = time.perf_counter()
-    n_batches = 1 if progress is None else min(50, max(1, cloud.n_frames // 20))
-    bounds = np.linspace(0, cloud.n_frames, n_batches + 1).astype(np.int64)
-    for b in tracked(range(n_batches), total=n_batches, description="log-odds (slabs)", progress=progress):
-        f0, f1 = bounds[b], bounds[b + 1]
-        e0, e1 = indptr[f0], indptr[f1]
-        o, fr = slab_logodds_kernel(origin[f0:f1], origin_cont[f0:f1], indptr[f0:f1 + 1] - e0, end_cells[e0:e1],
-                                    end_cont[e0:e1], kind[e0:e1], logodds, stamp, geometry.width, geometry.height,
-                                    int(f0), float(l_occ - l0), float(l_free - l0),
-                                    float(alpha / 2 / geometry.resolution), float(l_min), float(l_max),
-                                    float(z_lo), float(z_hi), int(n_slabs), bool(ground_end),
-                                    max(1, min(lanes, int(f1 - f0))))
-        n_occ, n_free = n_occ + int(o), n_free + int(fr)
+    model = (float(l_occ - l0), float(l_free - l0), float(alpha / 2 / geometry.resolution), float(l_min),
+             float(l_max), float(z_lo), float(z_hi), int(n_slabs), bool(ground_end))
+    logodds, stamp, n_occ, n_free = _logodds_batches(_beams_by_frame(cloud, geometry, beams), geometry, l0, model,
+                                                     lanes, progress)
     slab_lo, slab_seen = _per_slab(logodds, stamp >= 0, geometry, n_slabs)
     lo2, observed = ((slab_lo, slab_seen) if per_slab
                      else column_logodds(slab_lo, slab_seen, require_bottom=require_bottom, l0=l0))
@@ -318,6 +307,29 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
               "grid": f"{geometry.width}x{geometry.height}",
               "fps": round(cloud.n_frames / max(time.perf_counter() - start, 1e-9), 1)}
     return lo2, observed, report
+
+
+def _logodds_batches(arrays: tuple, geometry: GridGeometry, l0: float, model: tuple, lanes: int,
+                     progress: ProgressCallback | None) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """:func:`slab_logodds_kernel` over the frames of :func:`~stages.grid.band._beams_by_frame`'s ``arrays``, in
+    batches told to ``progress``: the cell-major state (log-odds, stamps) and the occupied / free updates.
+    """
+    indptr, origin, origin_cont, end_cells, end_cont, kind = arrays
+    n_frames = len(origin)
+    size = geometry.width * geometry.height * model[7]
+    logodds = np.full(size, l0, np.float64)
+    stamp = np.full(size, -1, np.int32)
+    n_occ = n_free = 0
+    n_batches = 1 if progress is None else min(50, max(1, n_frames // 20))
+    bounds = np.linspace(0, n_frames, n_batches + 1).astype(np.int64)
+    for b in tracked(range(n_batches), total=n_batches, description="log-odds (slabs)", progress=progress):
+        f0, f1 = bounds[b], bounds[b + 1]
+        e0, e1 = indptr[f0], indptr[f1]
+        o, fr = slab_logodds_kernel(origin[f0:f1], origin_cont[f0:f1], indptr[f0:f1 + 1] - e0, end_cells[e0:e1],
+                                    end_cont[e0:e1], kind[e0:e1], logodds, stamp, geometry.width, geometry.height,
+                                    int(f0), *model, max(1, min(lanes, int(f1 - f0))), True)
+        n_occ, n_free = n_occ + int(o), n_free + int(fr)
+    return logodds, stamp, n_occ, n_free
 
 
 def _per_slab(logodds: np.ndarray, seen: np.ndarray, geometry: GridGeometry, n_slabs: int
