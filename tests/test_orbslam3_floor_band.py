@@ -100,8 +100,11 @@ def test_a_given_camera_height_is_used_and_metres_need_the_scale():
 
 
 def test_no_floor_below_the_cameras_is_an_error_naming_camera_height():
-    with pytest.raises(ValueError, match="camera_height"):
+    with pytest.raises(ValueError, match=f"only {MIN_FLOOR_POINTS - 1} of the {MIN_FLOOR_POINTS + 499} observed "
+                                         f"points \\({MIN_FLOOR_POINTS + 500} points\\).*camera_height"):
         camera_height(np.r_[np.full(MIN_FLOOR_POINTS - 1, 1.0), -np.ones(500), np.nan])
+    floor = np.random.default_rng(2).normal(1.0, 0.02, MIN_FLOOR_POINTS)
+    assert camera_height(np.r_[floor, -np.ones(500), np.nan])[0] == pytest.approx(1.0, rel=0.05)  # just enough
 
 
 def test_a_point_another_stage_ignored_stays_ignored():

@@ -79,11 +79,13 @@ def camera_height(drops: np.ndarray, *, bins: int = 100) -> tuple[float, float]:
     >>> round(height, 1), share > 0.5
     (1.3, True)
     """
-    below = np.asarray(drops, np.float64)
-    below = below[np.isfinite(below) & (below > 0)]
+    drops = np.asarray(drops, np.float64)
+    observed = np.isfinite(drops)
+    below = drops[observed & (drops > 0)]
     if below.size < MIN_FLOOR_POINTS:
-        raise ValueError(f"only {below.size} observed points lie below the cameras (need {MIN_FLOOR_POINTS}): "
-                         "no floor to measure the camera height on; give 'camera_height'")
+        raise ValueError(f"only {below.size} of the {int(observed.sum())} observed points ({drops.size} points) lie "
+                         f"below the cameras (need {MIN_FLOOR_POINTS}): no floor to measure the camera height on; "
+                         "give 'camera_height'")
     counts, edges = np.histogram(below, bins=bins, range=(0.0, float(np.percentile(below, 99))))
     smooth = np.convolve(counts, np.ones(5) / 5, mode="same")
     peak = int(np.argmax(smooth))
