@@ -143,12 +143,28 @@ def _online(args: argparse.Namespace) -> int:
         raise ConfigError("--snapshot-every, --rebuild-every and --pose-tolerance must be >= 0")
     cfg = load_config(args.config or demo_config(), overrides=args.overrides, output_dir=args.output_dir,
                       cache_dir=args.cache_dir)
+    if args.config is None:
+        cfg = _demo_online(cfg, args)
     try:
         run_online(cfg, snapshot_every=args.snapshot_every, rebuild_every=args.rebuild_every,
                    pose_tolerance=args.pose_tolerance)
     except ValueError as exc:
         raise ConfigError(f"{args.config or 'demo'}: {exc}") from None
     return 0
+
+
+def _demo_online(cfg, args: argparse.Namespace):
+    """The demo replayed online: its sparse map's band free space is batch-only, so the demo's grid stage
+    casts footprint rays here, said on the terminal (a config of the user's gets an error instead)."""
+    from .config import load_config
+
+    grid = next(sc for sc in cfg.stages if sc.spec.name == "grid.counters")
+    if grid.params.free_space == "footprint":
+        return cfg
+    print(f"cloudgrid online: the demo's {grid.name} casts footprint rays online (free_space "
+          f"{grid.params.free_space!r} is batch-only); its map differs from `cloudgrid demo`'s")
+    return load_config(demo_config(), overrides=[*args.overrides, f"{grid.name}.free_space=footprint"],
+                       output_dir=args.output_dir, cache_dir=args.cache_dir)
 
 
 def _compare(args: argparse.Namespace) -> int:

@@ -82,6 +82,26 @@ def _maps_from_counters(counters: CounterGrid, grid_name: str, later: tuple[Stag
     return outputs
 
 
+def check_online_grid(grid_stage: StageConfig) -> None:
+    """Refuse grid params the incremental mapper cannot honour, before anything runs: it casts footprint
+    rays (every Bresenham cell of a ray), so a map made online with band or column free space would
+    silently differ from the batch map. ``free_margin`` is a step on the counters and is applied online."""
+    free_space = grid_stage.params.free_space
+    if free_space != "footprint":
+        raise ValueError(f"stage {grid_stage.name!r}: free_space {free_space!r} is not supported online (the "
+                         f"incremental mapper casts footprint rays); use --set {grid_stage.name}.free_space=footprint "
+                         f"or `cloudgrid run`")
+
+
+def _with_free_margin(counters: CounterGrid, cloud: PointMap, grid_stage: StageConfig) -> CounterGrid:
+    """The mapper's counters with the grid stage's ``free_margin`` applied, as a batch run applies it."""
+    if grid_stage.params.free_margin <= 0:
+        return counters
+    from .stages.grid import _free_margin
+
+    return _free_margin(cloud, counters, grid_stage.params, {})[0]
+
+
 def _mapper(grid_stage: StageConfig, *, rebuild_every: int, pose_tolerance: float) -> IncrementalMapper:
     """An incremental mapper set up as the grid stage's params say."""
     p = grid_stage.params
@@ -131,6 +151,7 @@ def run_online(cfg: PipelineConfig, *, snapshot_every: int = 100, rebuild_every:
     statistics.
     """
     before, grid_stage, later = _split_at_grid(cfg)
+    check_online_grid(grid_stage)
     result = run_pipeline(dataclasses.replace(cfg, stages=before), echo=echo)
     cloud: PointMap = result.last("cloud")
     mapper = _mapper(grid_stage, rebuild_every=rebuild_every, pose_tolerance=pose_tolerance)
@@ -143,7 +164,8 @@ def run_online(cfg: PipelineConfig, *, snapshot_every: int = 100, rebuild_every:
     read = _read_files(cfg)
 
     def snapshot(path: Path) -> None:
-        _maps_from_counters(mapper.counters(), grid_stage.name, later, result, online_dir, read, snapshot_path=path)
+        _maps_from_counters(_with_free_margin(mapper.counters(), cloud, grid_stage), grid_stage.name, later, result,
+                            online_dir, read, snapshot_path=path)
 
     latencies, rows = _replay(cloud, mapper, snapshot_every=snapshot_every, online_dir=online_dir,
                               snapshot=snapshot, echo=echo)
@@ -151,7 +173,8 @@ def run_online(cfg: PipelineConfig, *, snapshot_every: int = 100, rebuild_every:
     start = time.perf_counter()
     mapper.rebuild(count=False)
     rebuild_seconds = time.perf_counter() - start
-    board = _maps_from_counters(mapper.counters(), grid_stage.name, later, result, cfg.output_dir, read)
+    board = _maps_from_counters(_with_free_margin(mapper.counters(), cloud, grid_stage), grid_stage.name, later, result,
+                                cfg.output_dir, read)
     lat = np.array(latencies) * 1e3
     stats = {"keyframes": len(latencies), "median_ms": float(np.median(lat)), "p95_ms": float(np.percentile(lat, 95)),
              "max_ms": float(lat.max()), "rebuilds": mapper.rebuilds, "full_rebuild_s": rebuild_seconds}

@@ -116,3 +116,30 @@ def test_cli_online_writes_snapshots_and_latencies(tmp_path, capsys):
     batch = tmp_path / "batch"
     assert main(["run", str(config), "-o", str(batch), "--cache-dir", str(tmp_path / "cache")]) == 0
     assert (out / "map.pgm").read_bytes() == (batch / "map.pgm").read_bytes()
+
+
+def test_online_refuses_band_free_space_before_running_anything(tmp_path, capsys):
+    # the incremental mapper casts footprint rays: a band config would silently give another map
+    config = tmp_path / "room.yaml"
+    config.write_text(ROOM_CONFIG.replace("padding: 0.5}", "padding: 0.5, free_space: band}"))
+    assert "free_space: band" in config.read_text()
+    out = tmp_path / "online"
+    code = main(["online", str(config), "-o", str(out), "--cache-dir", str(tmp_path / "cache")])
+    err = capsys.readouterr().err
+    assert code != 0 and "free_space 'band' is not supported online" in err
+    assert "--set grid.counters.free_space=footprint" in err
+    assert not out.exists()  # refused before any stage ran
+
+
+def test_online_applies_free_margin_as_the_batch_run_does(tmp_path):
+    config = tmp_path / "room.yaml"
+    config.write_text(ROOM_CONFIG.replace("padding: 0.5}", "padding: 0.5, free_margin: 0.3}"))
+    assert "free_margin: 0.3" in config.read_text()
+    batch, online = tmp_path / "batch", tmp_path / "online"
+    cache = str(tmp_path / "cache")
+    assert main(["run", str(config), "-o", str(batch), "--cache-dir", cache]) == 0
+    assert main(["online", str(config), "-o", str(online), "--cache-dir", cache, "--snapshot-every", "0"]) == 0
+    pgms = sorted(p.name for p in batch.glob("*.pgm"))
+    assert pgms and pgms == sorted(p.name for p in online.glob("*.pgm"))
+    for name in pgms:
+        assert (batch / name).read_bytes() == (online / name).read_bytes()
