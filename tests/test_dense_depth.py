@@ -153,3 +153,36 @@ def test_the_slab_kernel_grouping_beams_by_end_cell_changes_no_update() -> None:
     for other in (alone, shuffled):
         assert np.array_equal(grouped[0], other[0]) and np.array_equal(grouped[1], other[1])
         assert tuple(grouped[2]) == tuple(other[2])
+
+
+def test_the_cloud_beams_are_the_numpy_beams_to_the_bit_sorted_stably_by_frame() -> None:
+    """``_cloud_beams_3d`` (one compiled pass) against its NumPy formulation: observations in a shuffled order,
+    ignored points, beams at and beyond ``z_max`` (shortened to ``clear_range``, or skipped without it)."""
+    from stages.grid.band import _cloud_beams_3d
+
+    rng = np.random.default_rng(5)
+    n_frames, n_points = 4, 3000
+    sensors = rng.uniform(-1.0, 1.0, (n_frames, 3))
+    points = rng.uniform(-5.0, 5.0, (n_points, 3))
+    cls = rng.choice(np.array([GROUND, OBSTACLE, IGNORED], np.uint8), n_points)
+    obs_point = rng.integers(0, n_points, 5000).astype(np.int32)
+    obs_frame = rng.integers(0, n_frames, 5000).astype(np.int32)  # not sorted by frame
+    cloud = PointMap(np.zeros(n_frames), sensors, np.repeat(np.eye(3)[None], n_frames, 0), points, cls, obs_frame,
+                     obs_point)
+    for z_max, clear in ((4.0, 4.0), (4.0, 0.0), (3.0, 1.5)):
+        use = cls[obs_point] != IGNORED
+        delta = points[obs_point[use]] - sensors[obs_frame[use]]
+        dist = np.linalg.norm(delta, axis=1)
+        far = dist >= z_max
+        keep = ~far | (clear > 0)
+        scale = np.where(far, np.minimum(dist, clear) / np.maximum(dist, 1e-300), 1.0)
+        end = (sensors[obs_frame[use]] + delta * scale[:, None])[keep]
+        kind = np.where(far | (cls[obs_point[use]] == GROUND), 1, 0)[keep]
+        order = np.argsort(obs_frame[use][keep], kind="stable")
+        beams = _cloud_beams_3d(cloud, z_max=z_max, clear_range=clear)
+        assert np.array_equal(beams["end"], end[order]) and np.array_equal(beams["kind"], kind[order])
+        assert beams["indptr"].tolist() == [0, *np.cumsum(np.bincount(obs_frame[use][keep], minlength=4)).tolist()]
+        assert beams["counts"] == {"hits": int((kind == 0).sum()), "clears": int((kind == 1).sum()),
+                                   "ground": int((cls[obs_point[use]][keep] == GROUND).sum()),
+                                   "skipped": int((~use).sum() + (~keep).sum())}
+        assert 0 < beams["counts"]["clears"] and (clear > 0 or (~keep).any())

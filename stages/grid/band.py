@@ -17,6 +17,7 @@ import numpy as np
 from ..model import GROUND, IGNORED, OBSTACLE, CounterGrid, GridGeometry, PointMap
 from ..progress import ProgressCallback, tracked
 from ._band_kernels import band_cast_parallel, band_logodds_kernel
+from ._beam_kernels import cloud_beams_by_frame
 from ._counter_kernels import END_VISIT, RAY_HIT, RAY_PASS
 from .counters import default_threads
 from .geometry import MAX_CELLS
@@ -150,35 +151,28 @@ def count_observations_band(cloud: PointMap, geometry: GridGeometry, *, z_lo: fl
 
 
 def _cloud_beams_3d(cloud: PointMap, *, z_max: float, clear_range: float) -> dict:
-    """Usable observations as 3D beams: frame, end point (shortened beyond ``z_max``) and kind."""
-    cls = cloud.point_class[cloud.obs_point]
-    use = cls != IGNORED
-    frame = cloud.obs_frame[use].astype(np.int64)
-    sensor = cloud.frame_position[frame]
-    delta = cloud.points[cloud.obs_point[use]] - sensor
-    dist = np.linalg.norm(delta, axis=1)
-    far = dist >= z_max
-    keep = ~far | (clear_range > 0)
-    scale = np.where(far, np.minimum(dist, clear_range) / np.maximum(dist, 1e-300), 1.0)
-    end = sensor + delta * scale[:, None]
-    kind = np.where(far | (cls[use] == GROUND), 1, 0).astype(np.uint8)
-    counts = {"hits": int((kind[keep] == 0).sum()), "clears": int((kind[keep] == 1).sum()),
-              "ground": int((cls[use][keep] == GROUND).sum()), "skipped": int((~use).sum() + (~keep).sum())}
-    return {"frame": frame[keep], "end": end[keep], "kind": kind[keep], "counts": counts}
+    """Usable observations as 3D beams sorted by frame (stable): each frame's slice ``indptr``, the end points
+    (shortened beyond ``z_max``) and kinds (:func:`~stages.grid._beam_kernels.cloud_beams_by_frame`).
+    """
+    indptr, end, kind, counts = cloud_beams_by_frame(
+        np.ascontiguousarray(cloud.points, np.float64), np.ascontiguousarray(cloud.point_class),
+        np.ascontiguousarray(cloud.obs_point), np.ascontiguousarray(cloud.obs_frame),
+        np.ascontiguousarray(cloud.frame_position, np.float64), float(z_max), float(clear_range), int(IGNORED),
+        int(GROUND))
+    return {"indptr": indptr, "end": end, "kind": kind,
+            "counts": dict(zip(("hits", "clears", "ground", "skipped"), counts.tolist(), strict=True))}
 
 
 def _beams_by_frame(cloud: PointMap, geometry: GridGeometry, beams: dict) -> tuple[np.ndarray, ...]:
-    """The log-odds kernels' inputs: the beams sorted by frame (stable), each frame's slice ``indptr``, the
+    """The log-odds kernels' inputs: each frame's slice ``indptr`` of the beams (sorted by frame), the
     sensors' and the ends' cells and continuous grid coordinates, and the beams' kinds.
     """
-    order = np.argsort(beams["frame"], kind="stable")
-    frame, end, kind = beams["frame"][order], beams["end"][order], beams["kind"][order]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(frame, minlength=cloud.n_frames))]).astype(np.int64)
+    end = beams["end"]
     origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
     origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
     end_cells = np.ascontiguousarray(geometry.cell_of(end[:, :2]), np.int64)
     end_cont = np.ascontiguousarray(_continuous(geometry, end))
-    return indptr, origin, origin_cont, end_cells, end_cont, kind
+    return beams["indptr"], origin, origin_cont, end_cells, end_cont, beams["kind"]
 
 
 def map_logodds_band(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z_hi: float, l_occ: float = 1.0,
