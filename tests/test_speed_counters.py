@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from stages.grid import END_VISIT, RAY_HIT, RAY_PASS, cast_counters
-from stages.grid._counter_bands import BUDGET, _band_steps
+from stages.grid._counter_bands import BUDGET, FX_MAX, _band_steps
 from stages.grid._counter_kernels import CounterBuffers, cast_frames_parallel
 from stages.grid.logodds_state import _row_bands
 from tests.test_grid import _kernel_inputs, reference_counters
@@ -120,3 +120,15 @@ def test_counts_spill_exactly_across_calls_and_after_set_counters():
         buffers.cast(origins, indptr, ends, np.zeros(3 * n, np.uint8), f, f + 1)
     visit, occupied = buffers.counters()
     assert np.array_equal(visit, line * 6 * n) and np.array_equal(occupied, line_occupied * 6 * n)
+
+
+def test_steep_rays_longer_than_the_fixed_point_walk_takes_count_alike():
+    # steep rays of FX_MAX major steps or more take the error walk, shorter ones the fixed-point walk:
+    # up and down, left and right, serially and in bands (about 1 s: the Python reference walks 96,000 cells)
+    h = FX_MAX + 3
+    origins = [(1, 0), (2, h - 1), (0, 5)]
+    rays = [[(3, h - 1, RAY_HIT)], [(0, 0, RAY_HIT)], [(3, h - 1, RAY_PASS)]]  # FX_MAX + 2, + 2, - 3 steps
+    reference = reference_counters(origins, rays, 4, h, False)
+    for threads in (1, 2):
+        got = cast_counters(*_kernel_inputs(origins, rays), width=4, height=h, local=False, threads=threads)
+        assert all(np.array_equal(a, b) for a, b in zip(got, reference, strict=True))

@@ -25,6 +25,8 @@ from ._counter_kernels import END_VISIT, RAY_HIT
 
 UNIT = 4096  #: the unit of the int32 overflow part of a count
 BUDGET = 65535 - (UNIT - 1)  #: rays that cannot wrap a uint16 count that is below UNIT
+#: the longest steep ray (major steps) walked in fixed point: its numerators, times 2^32, fit in an int64
+FX_MAX = 32_000
 
 
 def new_state(n: int) -> np.ndarray:
@@ -96,6 +98,38 @@ def _walk(counts, i, n, major, minor, two_minor, two_major, err):
         i += both if step else major
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _fx_ceil(num, den):
+    """``ceil(num · 2^32 / den)`` for ``0 <= num < 2^31``, ``0 < den``: a float division, made exact."""
+    n = num << 32
+    q = np.int64(num * 4294967296.0 / den)  # within one or two of the exact quotient
+    while q * den < n:
+        q += 1
+    while (q - 1) * den >= n:
+        q -= 1
+    return q
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _walk_unit(counts, i, n, major, sm, frac, step):
+    """:func:`_walk` for a minor stride ``sm`` of +-1 (steep rays): one add per cell.
+
+    The index is the high half of a 32.32 fixed-point sum of ``i`` (the index without the minor offset)
+    and the minor offset: ``frac`` = ``ceil(num · 2^32 / (2 ddx))`` at the first cell (``num``: the error
+    numerator there), plus ``step`` = ``ceil(2 ddy · 2^32 / (2 ddx))`` a cell. Rounded up, the sum's integer
+    part is the exact offset while ``(n + 1) · 2 ddx <= 2^32`` (see :data:`FX_MAX`).
+    """
+    if sm > 0:
+        acc = (i << 32) + frac
+        delta = (major << 32) + step
+    else:  # i - floor(x) = floor(i + (2^32 - 1 - x · 2^32) / 2^32)
+        acc = (i << 32) - frac + ((1 << 32) - 1)
+        delta = (major << 32) - step
+    for _ in range(n):
+        counts[np.uint64(acc) >> np.uint64(32)] += np.uint16(1)
+        acc += delta
+
+
 @numba.njit(cache=True, nogil=True)
 def _walk_checked(x, y, n, steep, sa, sm, ddx, ddy, e0, width, row_lo, row_hi, visit):
     """Walk as :func:`_walk` in (x, y), counting only the cells inside the grid's band (sensor outside)."""
@@ -138,6 +172,10 @@ def _ray(x0, y0, x1, y1, inside, W, row_lo, row_hi, visit):
     two_major = 2 * ddx
     num = e0 + 2 * ddy * t_lo
     m = num // two_major if ddx > 0 else 0  # the minor offset at t_lo, and the error there
+    if steep and ddx < FX_MAX:
+        _walk_unit(visit, (y0 + sa * t_lo) * W + x0, t_hi - t_lo + 1, sa * W, sm, _fx_ceil(num, two_major),
+                   _fx_ceil(ddy, ddx))
+        return
     if steep:
         i, major, minor = (y0 + sa * t_lo) * W + x0 + sm * m, sa * W, sm
     else:
@@ -182,7 +220,13 @@ def _rays_inside(end_cells, end_kind, e_lo, e_hi, x0, y0, W, visit, occupied):
         if ady > adx:
             sa = W if dy >= 0 else -W
             sm = 1 if dx >= 0 else -1
-            _walk(visit, i0, ady + 1, sa, sm, 2 * adx, 2 * ady, -ady if dy >= 0 else -ady - 1)
+            if ady < FX_MAX:  # walked up from its bottom end, where the error is exactly one half
+                if dy >= 0:
+                    _walk_unit(visit, i0, ady + 1, W, sm, 1 << 31, _fx_ceil(adx, ady))
+                else:
+                    _walk_unit(visit, y1 * W + x1, ady + 1, W, -sm, 1 << 31, _fx_ceil(adx, ady))
+            else:
+                _walk(visit, i0, ady + 1, sa, sm, 2 * adx, 2 * ady, -ady if dy >= 0 else -ady - 1)
         else:
             sa = 1 if dx >= 0 else -1
             sm = W if dy >= 0 else -W
@@ -201,6 +245,8 @@ def cast_band(origin_cells, indptr, end_cells, end_kind, first, last, width, hei
     """
     W = width
     H = height
+    if W * H >= 1 << 31:  # the fixed-point walk keeps an index in the high half of an int64
+        raise ValueError("the counter kernels take grids of fewer than 2^31 cells")
     whole = row_lo == 0 and row_hi == H
     for f in range(first, last):
         x0 = origin_cells[f, 0]
