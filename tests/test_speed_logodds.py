@@ -14,6 +14,8 @@ import pytest
 import stages.grid.logodds as logodds_module
 from pipeline.runner import run
 from stages.grid import cast_logodds, new_state
+from stages.grid._logodds_compact import LONG_LINE, SHIFT, fixed_ratio
+from stages.grid._logodds_rays import frame_flags
 from stages.grid._logodds_reference import reference_logodds_kernel
 from stages.grid.logodds_compact import CompactGrid, cast_logodds_compact, logodds_table
 from stages.grid.logodds_state import exact_in_float32
@@ -174,6 +176,65 @@ def test_compact_rows_tile_to_the_whole_map():
         totals += cast_logodds_compact(*frames, grid, half_alpha_cells=1.0, rows=(lo, hi),
                                        cast=np.full(geometry.shape, -1, np.int32))
     assert np.array_equal(grid.logodds(), ref) and tuple(totals) == ref_counts
+
+
+def reference_flags(indptr, end_cells, end_kind, width, height):
+    """The flags of the former per-cell ``cast`` grid (frame tag, kinds traced), in plain Python."""
+    cast, flags = {}, []
+    for f in range(len(indptr) - 1):
+        for e in range(indptr[f], indptr[f + 1]):
+            hit, (x, y) = end_kind[e] == 0, end_cells[e]
+            if not (0 <= x < width and 0 <= y < height):
+                flags.append(3 if hit else 2)
+                continue
+            tag, bits = cast.get((x, y), (-1, 0))
+            bits, out, free_bit = bits if tag == f else 0, 0, 2 if hit else 4
+            if hit and not bits & 1:
+                out, bits = out | 1, bits | 1
+            if not bits & free_bit:
+                out, bits = out | 2, bits | free_bit
+            cast[(x, y)] = (f, bits)
+            flags.append(out)
+    return flags
+
+
+def test_frame_flags_trace_the_first_of_identical_beams_only():
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        w, h = int(rng.integers(1, 8)), int(rng.integers(1, 8))  # small grids: many repeated end cells
+        origins, indptr, ends, kinds = random_frames(rng, w, h)
+        assert frame_flags(indptr, ends, kinds, w, h).tolist() == reference_flags(indptr, ends, kinds, w, h)
+    # frames of thousands of beams: the hash table's probing across collisions
+    indptr = np.array([0, 3000, 3001, 9000])
+    ends = rng.integers(-2, 60, (9000, 2))
+    kinds = rng.integers(0, 2, 9000).astype(np.uint8)
+    assert frame_flags(indptr, ends, kinds, 55, 50).tolist() == reference_flags(indptr, ends, kinds, 55, 50)
+
+
+def test_fixed_point_offsets_are_the_bresenham_offsets_below_the_long_line_limit():
+    # cell t of a walk has the minor offset (e + 2 ddy t) // (2 ddx), e in [0, 2 ddx) (a clipped start)
+    rng = np.random.default_rng(8)
+    for ddx in [1, 2, 3, 7, 1000, LONG_LINE - 1, *rng.integers(1, LONG_LINE, 12).tolist()]:
+        t = np.unique(np.concatenate([np.arange(min(ddx + 2, 3000)), np.arange(max(0, ddx - 3000), ddx + 2),
+                                      rng.integers(0, ddx + 2, 3000)]))
+        for ddy in {0, 1, ddx // 2, ddx - 1, ddx, int(rng.integers(0, ddx + 1))}:
+            for e in {0, ddx - 1, ddx, 2 * ddx - 1, int(rng.integers(0, 2 * ddx))}:
+                pos, inc = fixed_ratio(e, 2 * ddx), fixed_ratio(2 * ddy, 2 * ddx)
+                assert np.array_equal((pos + t * inc) >> SHIFT, (e + 2 * ddy * t) // (2 * ddx)), (ddx, ddy, e)
+
+
+def test_lines_past_the_fixed_point_limit_walk_by_the_error():
+    geometry = GridGeometry(0.0, 0.0, 1.0, 9, 7)
+    rng = np.random.default_rng(9)
+    far = LONG_LINE + 5  # sensors this far outside: the lines are clipped to the grid
+    origins = np.array([[-far, 2], [4, far], [-far, -far + 3], [3, 3]])
+    ends = np.column_stack([rng.integers(-1, 10, 40), rng.integers(-1, 8, 40)])
+    frames = (origins, np.array([0, 10, 20, 30, 40]), ends, rng.integers(0, 2, 40).astype(np.uint8))
+    for half_alpha in (0.0, 1.0):
+        (ref, _, _), ref_counts = run_reference(frames, geometry, half_alpha, COMPACT_MODEL)
+        for threads in (1, 2):
+            grid, counts = compact_cast(frames, geometry, half_alpha, threads)
+            assert np.array_equal(grid.logodds(), ref) and counts == ref_counts
 
 
 def test_float32_exactness_rule():

@@ -16,9 +16,9 @@ import numba
 import numpy as np
 
 from ..model import GROUND, IGNORED, OBSTACLE
-from ._logodds_rays import BEAM_FREE, BEAM_HIT, logodds_band, logodds_bands, trace_flags
+from ._logodds_rays import BEAM_FREE, BEAM_HIT, frame_flags, logodds_band, logodds_bands
 
-__all__ = ["BEAM_FREE", "BEAM_HIT", "beam_kernel", "cloud_beams", "logodds_band", "logodds_bands", "trace_flags"]
+__all__ = ["BEAM_FREE", "BEAM_HIT", "beam_kernel", "cloud_beams", "frame_flags", "logodds_band", "logodds_bands"]
 
 
 

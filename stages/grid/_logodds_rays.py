@@ -27,17 +27,28 @@ BEAM_FREE = 1  #: free all the way to and including the end cell, nothing occupi
 
 
 @numba.njit(cache=True, nogil=True)
-def trace_flags(indptr, end_cells, end_kind, cast, frame_offset):
+def frame_flags(indptr, end_cells, end_kind, width, height):
     """Which beams to trace: bit 1 in the occupied pass, bit 2 in the free pass (the first of identical beams).
 
     Identical beams (same frame, end cell and kind) give identical updates, and a cell takes one update
-    per frame, so tracing them once changes nothing but the time. ``cast`` (int32 grid) keeps per end
-    cell the frame tag × 8 + the kinds already traced; end cells outside the grid are always traced.
+    per frame, so tracing them once changes nothing but the time; end cells outside the grid are always
+    traced. Each frame's end cells are kept in a hash table with at least twice as many slots as the
+    largest frame has beams, each slot tagged with the frame that filled it (so it is never cleared): it
+    stays in cache, where the former per-cell ``cast`` grid (int32, the grid's size) took a cache miss a
+    beam.
     """
-    height, width = cast.shape
+    most = 1
+    for f in range(indptr.shape[0] - 1):
+        most = max(most, indptr[f + 1] - indptr[f])
+    bits_log = 6
+    while (1 << bits_log) < 2 * most:
+        bits_log += 1
+    mask = (1 << bits_log) - 1
+    keys = np.empty(mask + 1, np.int64)
+    owner = np.full(mask + 1, -1, np.int32)
+    traced = np.zeros(mask + 1, np.uint8)
     flags = np.zeros(end_kind.shape[0], np.uint8)
     for f in range(indptr.shape[0] - 1):
-        tag = frame_offset + f
         for e in range(indptr[f], indptr[f + 1]):
             hit = end_kind[e] == BEAM_HIT
             ex = end_cells[e, 0]
@@ -45,8 +56,15 @@ def trace_flags(indptr, end_cells, end_kind, cast, frame_offset):
             if not (0 <= ex < width and 0 <= ey < height):
                 flags[e] = 3 if hit else 2
                 continue
-            v = cast[ey, ex]
-            bits = v & 7 if (v >= 0 and (v >> 3) == tag) else 0
+            key = ey * width + ex
+            h = ((key * np.int64(-7046029254386353131)) >> (64 - bits_log)) & mask  # Fibonacci hashing
+            while owner[h] == f and keys[h] != key:
+                h = (h + 1) & mask
+            if owner[h] != f:
+                owner[h] = f
+                keys[h] = key
+                traced[h] = 0
+            bits = traced[h]
             free_bit = 2 if hit else 4
             out = 0
             if hit and not bits & 1:
@@ -55,9 +73,29 @@ def trace_flags(indptr, end_cells, end_kind, cast, frame_offset):
             if not bits & free_bit:
                 out |= 2
                 bits |= free_bit
-            cast[ey, ex] = tag * 8 + bits
+            traced[h] = bits
             flags[e] = out
     return flags
+
+
+@numba.njit(cache=True, nogil=True)
+def row_work(origin_cells, indptr, end_cells, row_lo, row_hi):
+    """The estimated work of each row of ``[row_lo, row_hi)``: each beam's cells spread evenly over its rows."""
+    height = row_hi - row_lo
+    diff = np.zeros(max(height, 0) + 1)
+    if height <= 0:
+        return diff[:0]
+    for f in range(origin_cells.shape[0]):
+        ox = origin_cells[f, 0]
+        oy = origin_cells[f, 1] - row_lo
+        for e in range(indptr[f], indptr[f + 1]):
+            ey = end_cells[e, 1] - row_lo
+            lo = min(max(min(oy, ey), 0), height - 1)
+            hi = min(max(max(oy, ey), 0), height - 1)
+            density = (max(abs(end_cells[e, 0] - ox), abs(ey - oy)) + 1.0) / (hi - lo + 1)
+            diff[lo] += density
+            diff[hi + 1] -= density
+    return np.cumsum(diff)[:height]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

@@ -31,7 +31,7 @@ import numpy as np
 from ..model import IGNORED, GridGeometry, LaserScans, PointMap
 from ..progress import ProgressCallback, tracked
 from ..transform.scan import scan_endpoints
-from ._logodds_kernels import beam_kernel, logodds_band, logodds_bands, trace_flags
+from ._logodds_kernels import beam_kernel, frame_flags, logodds_band, logodds_bands
 from .beams import beams_from_cloud, beams_from_scans, scan_beam_lengths
 from .geometry import LOGODDS_MAX_CELLS, auto_geometry  # noqa: F401 (LOGODDS_MAX_CELLS: re-exported)
 from .logodds_compact import CompactGrid, cast_logodds_compact, logodds_table
@@ -73,8 +73,8 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
     stamp : (H, W) int
         Per-cell stamp, start at -1; ``stamp >= 0`` marks cells ever updated.
     cast : (H, W) int32
-        Traced-beam stamp (only skips identical beams of a frame); start at -1. Concurrent calls (``rows``)
-        need one each.
+        Kept for compatibility and checked, no longer used: the identical beams of a frame are found with a
+        per-call hash table (so concurrent ``rows`` calls may share one).
     frame_offset : int
         Index of frame 0 among all frames cast into this state (for casting in batches).
     l_occ, l_free, l0 : float
@@ -109,7 +109,7 @@ def cast_logodds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
     val, mark, m0, stride = _flat_state(logodds, stamp)
     height, width = logodds.shape
     bounds = _band_bounds(origin_cells, indptr, end_cells, rows, height, threads)
-    flags = trace_flags(indptr, end_cells, end_kind, cast, int(frame_offset))
+    flags = frame_flags(indptr, end_cells, end_kind, width, height)
     number = val.dtype.type
     model = (number(l_occ - l0), number(l_free - l0), float(half_alpha_cells), number(l_min), number(l_max))
     args = (origin_cells, indptr, end_cells, end_kind, flags, val, mark, m0, stride, width, height)

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..model import GridGeometry
 from ._logodds_compact import compact_band, compact_bands
-from ._logodds_rays import trace_flags
+from ._logodds_rays import frame_flags
 from .logodds_state import _band_bounds, _checked_beams
 
 #: value indices of a compact cell: 0 means never updated (value ``l0``)
@@ -93,7 +93,8 @@ class CompactGrid:
     cells : (H, W) uint16
         Per cell: value index (low byte; 0: never updated) and stamp (high byte).
     cast : (H, W) int32
-        The traced-beam stamp (see :func:`stages.grid.cast_logodds`).
+        Kept for compatibility (made on first use, all -1): the kernel no longer needs it (see
+        :func:`stages.grid.cast_logodds`).
 
     Examples
     --------
@@ -105,7 +106,14 @@ class CompactGrid:
     def __init__(self, geometry: GridGeometry, table: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
         self.values, self.occ_next, self.free_next = table
         self.cells = np.zeros(geometry.shape, np.uint16)
-        self.cast = np.full(geometry.shape, -1, np.int32)
+        self._cast: np.ndarray | None = None
+
+    @property
+    def cast(self) -> np.ndarray:
+        """The former traced-beam stamp, (H, W) int32 (unused by the kernel)."""
+        if self._cast is None:
+            self._cast = np.full(self.cells.shape, -1, np.int32)
+        return self._cast
 
     def logodds(self) -> np.ndarray:
         """The log-odds of every cell, (H, W) float64 (``l0`` where never updated)."""
@@ -141,7 +149,7 @@ def cast_logodds_compact(origin_cells: np.ndarray, indptr: np.ndarray, end_cells
     rows : (int, int), optional
         Update only the rows ``[lo, hi)``, as :func:`~stages.grid.cast_logodds`.
     cast : (H, W) int32, optional
-        The traced-beam stamp to use instead of ``grid.cast`` (concurrent ``rows`` calls need one each).
+        Kept for compatibility and checked, no longer used (identical beams are found per call).
 
     Returns
     -------
@@ -157,11 +165,10 @@ def cast_logodds_compact(origin_cells: np.ndarray, indptr: np.ndarray, end_cells
     """
     origin_cells, indptr, end_cells, end_kind = _checked_beams(origin_cells, indptr, end_cells, end_kind)
     height, width = grid.cells.shape
-    cast = grid.cast if cast is None else cast
-    if not (cast.dtype == np.int32 and cast.shape == grid.cells.shape):
+    if cast is not None and not (cast.dtype == np.int32 and cast.shape == grid.cells.shape):
         raise ValueError("cast must be an int32 grid of the shape of the compact grid")
     bounds = _band_bounds(origin_cells, indptr, end_cells, rows, height, threads)
-    flags = trace_flags(indptr, end_cells, end_kind, cast, int(frame_offset))
+    flags = frame_flags(indptr, end_cells, end_kind, width, height)
     args = (origin_cells, indptr, end_cells, end_kind, flags, grid.cells.reshape(-1), grid.occ_next, grid.free_next,
             width, height)
     if len(bounds) == 2:

@@ -130,15 +130,17 @@ def _band_bounds(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.nda
 
 def _row_bands(origin_cells: np.ndarray, indptr: np.ndarray, end_cells: np.ndarray, row_lo: int, row_hi: int,
                n: int) -> np.ndarray:
-    """Split the rows into ``n`` bands of about equal work: each beam's cells spread evenly over its rows."""
+    """Split the rows into ``n`` bands of about equal work: each beam's cells spread evenly over its rows.
+
+    The work per row is summed in one compiled pass (:func:`~stages.grid._logodds_rays.row_work`): on
+    W1's million beams the NumPy version's temporaries took a fifth of a second, serial, before the threads.
+    """
+    from ._logodds_rays import row_work
+
     height = row_hi - row_lo
-    oy = np.repeat(origin_cells[:, 1], np.diff(indptr)) - row_lo
-    ey = end_cells[:, 1] - row_lo
-    lo = np.clip(np.minimum(oy, ey), 0, height - 1)
-    hi = np.clip(np.maximum(oy, ey), 0, height - 1)
-    cells = np.maximum(np.abs(end_cells[:, 0] - np.repeat(origin_cells[:, 0], np.diff(indptr))), np.abs(ey - oy)) + 1.0
-    density = cells / (hi - lo + 1)
-    per_row = np.cumsum(np.bincount(lo, density, height + 1) - np.bincount(hi + 1, density, height + 1))[:height]
+    per_row = row_work(np.ascontiguousarray(origin_cells, np.int64).reshape(-1, 2),
+                       np.ascontiguousarray(indptr, np.int64),
+                       np.ascontiguousarray(end_cells, np.int64).reshape(-1, 2), int(row_lo), int(row_hi))
     work = np.cumsum(per_row)
     cuts = np.searchsorted(work, work[-1] * np.arange(1, n) / n) if work[-1] > 0 else np.arange(1, n) * height // n
     return row_lo + np.concatenate([[0], np.maximum.accumulate(cuts), [height]]).astype(np.int64)
