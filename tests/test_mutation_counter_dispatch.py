@@ -48,6 +48,14 @@ class _Spy:
                              (_counter_bands, "cast_chunks"), (_counter_bands, "totals"),
                              (_counter_bands, "sum_chunks")):
             monkeypatch.setattr(module, name, self._spy(name, getattr(module, name)))
+        calls = self.calls
+
+        class Buffers(CounterBuffers):  # records the kind and the chunks of every set of buffers made
+            def __init__(self, *args, **kwargs) -> None:
+                super().__init__(*args, **kwargs)
+                calls.append(("CounterBuffers", (self.local, len(self.visit))))
+
+        monkeypatch.setattr(kernels, "CounterBuffers", Buffers)
 
     def _spy(self, name, real):
         def spy(*args):
@@ -102,6 +110,8 @@ def test_cast_frames_parallel_takes_the_documented_path(monkeypatch: pytest.Monk
     casts = [name for name in spy.names() if name in ("_cast_parallel", "cast_bands", "cast_chunks")]
     assert casts == (["cast_bands"] if scheme == "bands" else ["_cast_parallel"] if local else ["cast_chunks"])
     cast_args = spy.args(casts[0])
+    # one set of buffers of the counters' kind (the bands' global ones without bitmaps), with its chunks
+    assert [args for name, args in spy.calls if name == "CounterBuffers"] == [(local, chunks)]
     if scheme == "bands":
         assert len(cast_args[6]) >= 2 and cast_args[6][0] == 0 and cast_args[6][-1] == height  # the bands
         buffer = cast_args[9]  # occupied of the one set of buffers
@@ -148,3 +158,8 @@ def test_counter_buffers_memory_layout(width: int, height: int, local: bool, chu
         "seen_touched": ((chunks, words), np.int64), "hit_touched": ((chunks, words), np.int64)}
     assert (buffers.width, buffers.height, buffers.local) == (width, height, local)
     assert not buffers.seen.any() and not buffers.hit.any()  # the kernels expect clear bitmaps
+    # fresh counters: a whole ray budget before the first spill, over not written (totals skip it)
+    assert buffers.state.tolist() == [[_counter_bands.BUDGET, 0]] * chunks
+    buffers.state[:] = 7
+    buffers.clear()
+    assert buffers.state.tolist() == [[_counter_bands.BUDGET, 0]] * chunks
