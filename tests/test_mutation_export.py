@@ -290,3 +290,20 @@ def test_write_map_server_refusals(tmp_path) -> None:
     with pytest.raises(ValueError, match=r"^need 0 <= free_thresh"):
         write_map_server(t, tmp_path / "m", mode="scale", free_thresh=0.7, occupied_thresh=0.6)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("width", "height", "upscale", "scale"), [
+    # rule (export.png's upscale): 0 = enough pixels a cell for a ~1000 px image, 1000 // the longer side,
+    # at least 1 and at most 16; any other value is the pixels a cell
+    (2, 2, 0, 16), (62, 3, 0, 16), (63, 3, 0, 15), (3, 100, 0, 10), (1000, 1, 0, 1), (1001, 1, 0, 1),
+    (2, 2, 3, 3), (1001, 1, 2, 2)])
+def test_png_export_default_upscale(tmp_path, width: int, height: int, upscale: int, scale: int) -> None:
+    import cv2
+
+    from pipeline.stages.export import PngParams, run_png
+
+    cells = np.full((height, width), FREE, np.int8)
+    ternary = TernaryGrid(GridGeometry(0, 0, 1, width, height), cells, np.ones((height, width), np.float32))
+    files = run_png({"ternary": ternary}, PngParams(path=str(tmp_path / "map.png"), upscale=upscale,
+                                                    trajectory=False))
+    assert cv2.imread(files["files"].paths["png"]).shape == (height * scale, width * scale, 3)
