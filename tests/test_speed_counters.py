@@ -122,13 +122,14 @@ def test_counts_spill_exactly_across_calls_and_after_set_counters():
     assert np.array_equal(visit, line * 6 * n) and np.array_equal(occupied, line_occupied * 6 * n)
 
 
-def test_steep_rays_longer_than_the_fixed_point_walk_takes_count_alike():
-    # steep rays of FX_MAX major steps or more take the error walk, shorter ones the fixed-point walk:
-    # up and down, left and right, serially and in bands (about 1 s: the Python reference walks 96,000 cells)
-    h = FX_MAX + 3
-    origins = [(1, 0), (2, h - 1), (0, 5)]
-    rays = [[(3, h - 1, RAY_HIT)], [(0, 0, RAY_HIT)], [(3, h - 1, RAY_PASS)]]  # FX_MAX + 2, + 2, - 3 steps
-    reference = reference_counters(origins, rays, 4, h, False)
-    for threads in (1, 2):
-        got = cast_counters(*_kernel_inputs(origins, rays), width=4, height=h, local=False, threads=threads)
-        assert all(np.array_equal(a, b) for a, b in zip(got, reference, strict=True))
+def test_rays_longer_than_the_fixed_point_walk_takes_count_alike():
+    # rays of FX_MAX major steps or more take the error walk (shorter ones, as in the tests above, the
+    # fixed-point walk): steep and shallow, up and down, serially and in bands (1-2 s: the Python
+    # reference walks 128,000 cells)
+    n = FX_MAX + 3
+    for w, h, origins, rays in ((4, n, [(1, 0), (2, n - 1)], [[(3, n - 1, RAY_HIT)], [(0, 0, RAY_PASS)]]),
+                                (n, 4, [(0, 1), (n - 1, 2)], [[(n - 1, 3, RAY_HIT)], [(0, 0, RAY_PASS)]])):
+        reference = reference_counters(origins, rays, w, h, False)
+        for threads in (1, 2):
+            got = cast_counters(*_kernel_inputs(origins, rays), width=w, height=h, local=False, threads=threads)
+            assert all(np.array_equal(a, b) for a, b in zip(got, reference, strict=True)), (w, h, threads)

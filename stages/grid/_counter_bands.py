@@ -130,6 +130,19 @@ def _walk_unit(counts, i, n, major, sm, frac, step):
         acc += delta
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _walk_rows(counts, i, n, major, minor, frac, step):
+    """:func:`_walk_unit` for shallow rays: the minor offset (in 32.32 fixed point) times the row stride.
+
+    ``i``: the index without the minor offset; ``frac``, ``step`` as for :func:`_walk_unit`.
+    """
+    acc = frac
+    for _ in range(n):
+        counts[np.uint64(i + (acc >> 32) * minor)] += np.uint16(1)
+        acc += step
+        i += major
+
+
 @numba.njit(cache=True, nogil=True)
 def _walk_checked(x, y, n, steep, sa, sm, ddx, ddy, e0, width, row_lo, row_hi, visit):
     """Walk as :func:`_walk` in (x, y), counting only the cells inside the grid's band (sensor outside)."""
@@ -150,8 +163,37 @@ def _walk_checked(x, y, n, steep, sa, sm, ddx, ddy, e0, width, row_lo, row_hi, v
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _ray_whole(x0, y0, x1, y1, W, visit):
+    """Count every cell of one ray inside the grid, walked from its left (shallow) or bottom (steep) end."""
+    dx = x1 - x0
+    dy = y1 - y0
+    adx = abs(dx)
+    ady = abs(dy)
+    if ady > adx:
+        if ady >= FX_MAX:
+            _walk(visit, y0 * W + x0, ady + 1, W if dy >= 0 else -W, 1 if dx >= 0 else -1, 2 * adx, 2 * ady,
+                  -ady if dy >= 0 else -ady - 1)
+        elif dy >= 0:  # at the bottom end the error is exactly one half
+            _walk_unit(visit, y0 * W + x0, ady + 1, W, 1 if dx >= 0 else -1, 1 << 31, _fx_ceil(adx, ady))
+        else:
+            _walk_unit(visit, y1 * W + x1, ady + 1, W, 1 if dx <= 0 else -1, 1 << 31, _fx_ceil(adx, ady))
+    elif adx == 0:  # the sensor's own cell
+        visit[y0 * W + x0] += np.uint16(1)
+    elif adx >= FX_MAX:
+        _walk(visit, y0 * W + x0, adx + 1, 1 if dx >= 0 else -1, W if dy >= 0 else -W, 2 * ady, 2 * adx,
+              -adx if dx >= 0 else -adx - 1)
+    elif dx >= 0:  # at the left end too
+        _walk_rows(visit, y0 * W + x0, adx + 1, 1, W if dy >= 0 else -W, 1 << 31, _fx_ceil(ady, adx))
+    else:
+        _walk_rows(visit, y1 * W + x1, adx + 1, 1, W if dy <= 0 else -W, 1 << 31, _fx_ceil(ady, adx))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _ray(x0, y0, x1, y1, inside, W, row_lo, row_hi, visit):
     """Count the cells of one ray (sensor ``(x0, y0)`` to ``(x1, y1)``) that lie in rows ``[row_lo, row_hi)``."""
+    if inside and row_lo <= y0 < row_hi and row_lo <= y1 < row_hi:
+        _ray_whole(x0, y0, x1, y1, W, visit)
+        return
     dx = x1 - x0
     dy = y1 - y0
     steep = abs(dy) > abs(dx)
@@ -164,23 +206,25 @@ def _ray(x0, y0, x1, y1, inside, W, row_lo, row_hi, visit):
     if not inside:
         _walk_checked(x0, y0, ddx + 1, steep, sa, sm, ddx, ddy, e0, W, row_lo, row_hi, visit)
         return
-    t_lo, t_hi = 0, ddx
-    if not (row_lo <= y0 < row_hi and row_lo <= y1 < row_hi):
-        t_lo, t_hi = _band_steps(y0, steep, sa, sm, ddx, ddy, e0, row_lo, row_hi)
-        if t_hi < t_lo:
-            return
-    two_major = 2 * ddx
-    num = e0 + 2 * ddy * t_lo
-    m = num // two_major if ddx > 0 else 0  # the minor offset at t_lo, and the error there
-    if steep and ddx < FX_MAX:
-        _walk_unit(visit, (y0 + sa * t_lo) * W + x0, t_hi - t_lo + 1, sa * W, sm, _fx_ceil(num, two_major),
-                   _fx_ceil(ddy, ddx))
+    t_lo, t_hi = _band_steps(y0, steep, sa, sm, ddx, ddy, e0, row_lo, row_hi)
+    if t_hi < t_lo:
         return
+    two_major = 2 * ddx  # > 0: a one-cell ray lies in the band or not at all
+    num = e0 + 2 * ddy * t_lo  # the error numerator at t_lo
+    n = t_hi - t_lo + 1
+    if ddx < FX_MAX:
+        frac, step = _fx_ceil(num, two_major), _fx_ceil(ddy, ddx)
+        if steep:
+            _walk_unit(visit, (y0 + sa * t_lo) * W + x0, n, sa * W, sm, frac, step)
+        else:
+            _walk_rows(visit, y0 * W + x0 + sa * t_lo, n, sa, sm * W, frac, step)
+        return
+    m = num // two_major  # the minor offset at t_lo, and the error there
     if steep:
         i, major, minor = (y0 + sa * t_lo) * W + x0 + sm * m, sa * W, sm
     else:
         i, major, minor = (y0 + sm * m) * W + x0 + sa * t_lo, sa, sm * W
-    _walk(visit, i, t_hi - t_lo + 1, major, minor, 2 * ddy, two_major, num - two_major * (m + 1))
+    _walk(visit, i, n, major, minor, 2 * ddy, two_major, num - two_major * (m + 1))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -205,7 +249,6 @@ def _rays(end_cells, end_kind, e_lo, e_hi, x0, y0, inside, W, row_lo, row_hi, vi
 @numba.njit(cache=True, nogil=True)
 def _rays_inside(end_cells, end_kind, e_lo, e_hi, x0, y0, W, visit, occupied):
     """:func:`_rays` for a sensor inside the grid, all rows (no clipping)."""
-    i0 = y0 * W + x0
     for e in range(e_lo, e_hi):
         x1 = end_cells[e, 0]
         y1 = end_cells[e, 1]
@@ -213,24 +256,7 @@ def _rays_inside(end_cells, end_kind, e_lo, e_hi, x0, y0, W, visit, occupied):
         if kind == END_VISIT:
             visit[y1 * W + x1] += np.uint16(1)
             continue
-        dx = x1 - x0
-        dy = y1 - y0
-        adx = abs(dx)
-        ady = abs(dy)
-        if ady > adx:
-            sa = W if dy >= 0 else -W
-            sm = 1 if dx >= 0 else -1
-            if ady < FX_MAX:  # walked up from its bottom end, where the error is exactly one half
-                if dy >= 0:
-                    _walk_unit(visit, i0, ady + 1, W, sm, 1 << 31, _fx_ceil(adx, ady))
-                else:
-                    _walk_unit(visit, y1 * W + x1, ady + 1, W, -sm, 1 << 31, _fx_ceil(adx, ady))
-            else:
-                _walk(visit, i0, ady + 1, sa, sm, 2 * adx, 2 * ady, -ady if dy >= 0 else -ady - 1)
-        else:
-            sa = 1 if dx >= 0 else -1
-            sm = W if dy >= 0 else -W
-            _walk(visit, i0, adx + 1, sa, sm, 2 * ady, 2 * adx, -adx if dx >= 0 else -adx - 1)
+        _ray_whole(x0, y0, x1, y1, W, visit)
         if kind == RAY_HIT:
             occupied[y1 * W + x1] += 1
 
