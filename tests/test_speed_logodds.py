@@ -14,8 +14,7 @@ import pytest
 import stages.grid.logodds as logodds_module
 from pipeline.runner import run
 from stages.grid import cast_logodds, new_state
-from stages.grid._logodds_compact import LONG_LINE, SHIFT, fixed_ratio
-from stages.grid._logodds_rays import frame_flags
+from stages.grid._logodds_rays import LONG_LINE, SHIFT, fixed_ratio, frame_flags
 from stages.grid._logodds_reference import reference_logodds_kernel
 from stages.grid.logodds_compact import CompactGrid, cast_logodds_compact, logodds_table
 from stages.grid.logodds_state import exact_in_float32

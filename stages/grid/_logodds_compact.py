@@ -24,29 +24,15 @@ import math
 import numba
 import numpy as np
 
-from ._logodds_rays import BEAM_HIT, free_span, occupied_cells
+from ._logodds_rays import BEAM_HIT, LONG_LINE, SHIFT, fixed_ratio, free_span, occupied_cells
 
 STAMP_PERIOD = 255  #: frames between two clearings of the stamps (the stamps 1..255)
-SHIFT = 40  #: fraction bits of the fixed-point minor offset
-LONG_LINE = 1 << 19  #: lines with at least this many steps (``ddx``) take the Bresenham error walk
 
 
 @numba.njit(cache=True, nogil=True)
 def _clear_stamps(cells, lo, hi):
     for i in range(lo, hi):
         cells[i] &= np.uint16(0xFF)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def fixed_ratio(num, den):
-    """``ceil(num 2^40 / den)`` for ``0 <= num <= den < 2^21`` (a float estimate, then exact integer fix-ups)."""
-    q = np.int64(float(num) * float(1 << SHIFT) / float(den))
-    target = np.int64(num) << SHIFT
-    while q * den < target:
-        q += 1
-    while q > 0 and (q - 1) * den >= target:
-        q -= 1
-    return q
 
 
 @numba.njit(cache=True, nogil=True)
@@ -95,7 +81,7 @@ def compact_band(origin_cells, indptr, end_cells, end_kind, flags, cells, occ_ne
                  row_lo, row_hi, frame_offset, half_alpha):
     """Trace every frame's beams into the flat compact grid ``cells``, updating only rows ``[row_lo, row_hi)``.
 
-    As :func:`~stages.grid._logodds_rays.logodds_band`: every beam walked in frame order, so each cell of
+    As :func:`~stages.grid._logodds_packed.logodds_band`: every beam walked in frame order, so each cell of
     the band sees exactly the updates, in the order, of a serial run. Returns the numbers of occupied and
     free updates.
     """

@@ -1,7 +1,7 @@
 """The compiled kernels of the log-odds model (numba, nopython, cached); see :mod:`stages.grid.logodds`.
 
 - :func:`cloud_beams`: the beams of a point cloud's observations (one per observation);
-- :func:`logodds_band` / :func:`logodds_bands` (in :mod:`._logodds_rays`): the ray variant, each beam traced
+- :func:`logodds_band` / :func:`logodds_bands` (in :mod:`._logodds_packed`): the ray variant, each beam traced
   on the grid (Bresenham), serial or in exact row bands;
 - :func:`beam_kernel`: the source system's per-cell cone model (scans only).
 
@@ -16,7 +16,8 @@ import numba
 import numpy as np
 
 from ..model import GROUND, IGNORED, OBSTACLE
-from ._logodds_rays import BEAM_FREE, BEAM_HIT, frame_flags, logodds_band, logodds_bands
+from ._logodds_packed import logodds_band, logodds_bands
+from ._logodds_rays import BEAM_FREE, BEAM_HIT, frame_flags
 
 __all__ = ["BEAM_FREE", "BEAM_HIT", "beam_kernel", "cloud_beams", "frame_flags", "logodds_band", "logodds_bands"]
 

@@ -1,13 +1,14 @@
-"""The ray log-odds kernel: every beam traced on the grid, no per-cell division or square root.
+"""The ray log-odds kernels' geometry: which cells a beam updates, with no per-cell division or square root.
 
 Per beam, once: the Bresenham set-up (walked from the sensor's cell), the squared-distance thresholds that
 reproduce the reference's ``sqrt(d) < zc - α/2`` / ``|sqrt(d) - zc| <= α/2`` tests exactly (found with a
 few square roots per ray; none when α = 0), the number of free cells from the sensor, and, only for a line
-that leaves the grid or the row band, its clipping (one division per bound). Per cell: one stamp test, the
-update and the incremental Bresenham error, without a branch on the cell's contents. Two representations
-share the geometry: a packed (value, stamp) grid (:func:`stages.grid.new_state`, this module) and the
-compact table grid (:mod:`stages.grid._logodds_compact`). The replaced kernel is
-:mod:`stages.grid._logodds_reference`, the tests' reference.
+that leaves the grid or the row band, its clipping (one division per bound); the walk's fixed-point set-up
+(:func:`fixed_ratio`). Also the frames' identical beams (:func:`frame_flags`) and the row bands' work
+(:func:`row_work`). Two representations share the geometry: the (value, stamp) grids of
+:func:`stages.grid.new_state` (:mod:`stages.grid._logodds_packed`) and the compact table grid
+(:mod:`stages.grid._logodds_compact`). The replaced kernel is :mod:`stages.grid._logodds_reference`, the
+tests' reference.
 
 The reference draws a line from its left end (the end with the lower major coordinate): cell ``t`` of it
 has the minor offset ``(2 ddy t + ddx) // (2 ddx)``. Walked from the sensor, ``t`` steps away, the offset
@@ -24,6 +25,8 @@ import numpy as np
 
 BEAM_HIT = 0  #: a return: free on the way, occupied within α/2 of it
 BEAM_FREE = 1  #: free all the way to and including the end cell, nothing occupied (no return, ground point)
+SHIFT = 40  #: fraction bits of the walks' fixed-point minor offset (see :mod:`stages.grid._logodds_compact`)
+LONG_LINE = 1 << 19  #: lines with at least this many steps (``ddx``) take the Bresenham error walk
 
 
 @numba.njit(cache=True, nogil=True)
@@ -210,7 +213,7 @@ def free_span(ox, oy, ex, ey, hit, half_alpha, width, row_lo, row_hi):
     The whole line for a no-return; for a return (``hit``) the cells nearer than ``zc - α/2``, the end
     excluded (all but the end when α = 0: every other cell is nearer). Returns the flat index of the
     first cell, the number of cells (0: none), the major and minor steps (flat) and the error and its
-    bounds ``2 ddx``, ``2 ddy`` for :func:`walk_packed` / the compact walk.
+    bounds ``2 ddx``, ``2 ddy`` for :func:`~stages.grid._logodds_packed.walk_packed` / the compact walk.
     """
     if max(oy, ey) < row_lo or min(oy, ey) >= row_hi:
         return 0, 0, 0, 0, 0, 0, 0
@@ -285,95 +288,12 @@ def occupied_cells(ox, oy, ex, ey, half_alpha, width, height, row_lo, row_hi, ou
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _touch(val, mark, p, m0, tag2, delta, l_min, l_max):
-    """One update of the cell at ``val[p]`` (stamp ``mark[p + m0]``) unless it had one in this frame."""
-    if (mark[p + m0] >> 1) == (tag2 >> 1):
-        return 0
-    mark[p + m0] = tag2
-    value = val[p] + delta
-    if value < l_min:
-        value = l_min
-    elif value > l_max:
-        value = l_max
-    val[p] = value
-    return 1
-
-
-@numba.njit(cache=True, nogil=True)
-def walk_packed(val, mark, m0, stride, p, count, major, minor, e, two_dx, two_dy, tag2, delta, l_min, l_max):
-    """Update ``count`` cells of a walk (:func:`free_span`) on the packed grid; the number updated."""
-    up = np.int64(p * stride)
-    umajor = major * stride
-    step_p = umajor + minor * stride
-    n = 0
-    tag = tag2 >> 1
-    # the error kept in [-2 ddx, 0): a step when it reaches 0, selected without a branch
-    e -= two_dx
-    step_e = two_dy - two_dx
-    for _ in range(count):
-        # unsigned indices: no wrap-around fix-up per access; branch-free: every cell is loaded and stored,
-        # so the loads of the next cells need not wait for this one's
-        m = mark[np.uint64(up + m0)]
-        fresh = (m >> 1) != tag
-        value = val[np.uint64(up)]
-        new = value + delta
-        new = l_min if new < l_min else new
-        new = l_max if new > l_max else new
-        val[np.uint64(up)] = new if fresh else value
-        mark[np.uint64(up + m0)] = tag2 if fresh else m
-        n += fresh
-        a = e + two_dy
-        b = e + step_e
-        step = a >= 0
-        e = b if step else a
-        up += step_p if step else umajor
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def logodds_band(origin_cells, indptr, end_cells, end_kind, flags, val, mark, m0, stride, width, height,
-                 row_lo, row_hi, frame_offset, d_occ, d_free, half_alpha, l_min, l_max):
-    """Trace every frame's beams, updating only the cells of rows ``[row_lo, row_hi)``.
-
-    ``val`` holds cell ``i``'s log-odds at ``val[i * stride]`` and ``mark`` its stamp (frame tag × 2 +
-    occupied) at ``mark[i * stride + m0]``: a packed layout is ``stride = 2, m0 = 1`` over one buffer
-    (``mark`` an integer view of ``val``). Every beam is walked in frame order, so each cell of the band
-    sees exactly the updates, in the order, of a serial run; see :func:`stages.grid.cast_logodds`.
-    """
-    n_occ = 0
-    n_free = 0
-    cells = np.empty(2 * int(math.ceil(max(half_alpha, 0.0))) + 6, np.int64)
-    for f in range(origin_cells.shape[0]):
-        tag = frame_offset + f
-        ox = origin_cells[f, 0]
-        oy = origin_cells[f, 1]
-        for e in range(indptr[f], indptr[f + 1]):
-            if flags[e] & 1:
-                k = occupied_cells(ox, oy, end_cells[e, 0], end_cells[e, 1], half_alpha, width, height, row_lo,
-                                   row_hi, cells)
-                for i in range(k):
-                    n_occ += _touch(val, mark, cells[i] * stride, m0, tag * 2 + 1, d_occ, l_min, l_max)
-        for e in range(indptr[f], indptr[f + 1]):
-            if flags[e] & 2:
-                p, count, major, minor, err, two_dx, two_dy = free_span(
-                    ox, oy, end_cells[e, 0], end_cells[e, 1], end_kind[e] == BEAM_HIT, half_alpha, width, row_lo,
-                    row_hi)
-                if count > 0:
-                    n_free += walk_packed(val, mark, m0, stride, p, count, major, minor, err, two_dx, two_dy,
-                                          tag * 2, d_free, l_min, l_max)
-    return n_occ, n_free
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def logodds_bands(origin_cells, indptr, end_cells, end_kind, flags, val, mark, m0, stride, width, height,
-                  bounds, frame_offset, d_occ, d_free, half_alpha, l_min, l_max):
-    """:func:`logodds_band` on the row bands ``bounds[b]:bounds[b + 1]``, one per thread; the counts summed."""
-    n_bands = bounds.shape[0] - 1
-    counts = np.zeros((n_bands, 2), np.int64)
-    for b in numba.prange(n_bands):
-        o, fr = logodds_band(origin_cells, indptr, end_cells, end_kind, flags, val, mark, m0, stride, width,
-                             height, bounds[b], bounds[b + 1], frame_offset, d_occ, d_free, half_alpha, l_min,
-                             l_max)
-        counts[b, 0] = o
-        counts[b, 1] = fr
-    return counts[:, 0].sum(), counts[:, 1].sum()
+def fixed_ratio(num, den):
+    """``ceil(num 2^40 / den)`` for ``0 <= num <= den < 2^21`` (a float estimate, then exact integer fix-ups)."""
+    q = np.int64(float(num) * float(1 << SHIFT) / float(den))
+    target = np.int64(num) << SHIFT
+    while q * den < target:
+        q += 1
+    while q > 0 and (q - 1) * den >= target:
+        q -= 1
+    return q
