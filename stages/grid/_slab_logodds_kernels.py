@@ -190,6 +190,30 @@ def _group_tally(f, e, origin_cells, end_cells, s_end, kind, width, height, half
 
 
 @numba.njit(cache=True, nogil=True)
+def _radix_order(keys):
+    """The order of ``keys`` (non-negative int64 below 2 ** 48), stable: an LSD radix sort of 16-bit digits."""
+    m = keys.shape[0]
+    order = np.arange(m)
+    tmp = np.empty(m, np.int64)
+    count = np.empty(65537, np.int64)
+    top = keys.max() if m else 0
+    shift = 0
+    while shift < 48 and (top >> shift) > 0:
+        count[:] = 0
+        for i in range(m):
+            count[((keys[order[i]] >> shift) & 65535) + 1] += 1
+        for i in range(65536):
+            count[i + 1] += count[i]
+        for i in range(m):
+            digit = (keys[order[i]] >> shift) & 65535
+            tmp[count[digit]] = order[i]
+            count[digit] += 1
+        order, tmp = tmp, order
+        shift += 16
+    return order
+
+
+@numba.njit(cache=True, nogil=True)
 def _frame_tally(f, indptr, origin_cells, origin_cont, end_cells, end_cont, end_kind, width, height, half_alpha,
                  z_lo, z_hi, n, ground_end, hits, stamp, touched, tag, masks, grouped=True):
     """Collect frame ``f``'s touched (slab, cell) pairs into ``touched`` (their hits in ``hits``); return how many.
@@ -218,7 +242,7 @@ def _frame_tally(f, indptr, origin_cells, origin_cont, end_cells, end_cont, end_
                        + slab_of(end_cont[e, 2], z_lo, h, n)) * 2 + end_kind[e]
         else:
             keys[k] = k
-    order = np.argsort(keys)
+    order = _radix_order(keys)  # keys below 2 ** 47
     ox = origin_cells[f, 0]
     oy = origin_cells[f, 1]
     n_touched = 0
