@@ -69,7 +69,13 @@ def _first_t(k, ddx, ddy, e0):
         return 0
     if ddy == 0:
         return 1 << 40
-    return (2 * ddx * k - e0 + 2 * ddy - 1) // (2 * ddy)
+    num = 2 * ddx * k - e0  # > 0; ceil(num / (2 ddy)) by a float division, made exact
+    q = np.int64(num / (2 * ddy))
+    while q * 2 * ddy < num:
+        q += 1
+    while (q - 1) * 2 * ddy >= num:
+        q -= 1
+    return q
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
