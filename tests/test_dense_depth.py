@@ -140,8 +140,8 @@ def test_the_slab_kernel_grouping_beams_by_end_cell_changes_no_update() -> None:
     def run(cloud, grouped):
         indptr, *arrays = _beams_by_frame(cloud, geometry, _cloud_beams_3d(cloud, z_max=6.0, clear_range=6.0))
         logodds, stamp = np.zeros(40 * 40 * 5), np.full(40 * 40 * 5, -1, np.int32)
-        counts = slab_logodds_kernel(arrays[0], arrays[1], indptr, *arrays[2:], logodds, stamp, 40, 40, 0, 0.85,
-                                     -0.4, 0.5, -2.0, 3.5, 0.1, 0.6, 5, True, 1, grouped)
+        counts = slab_logodds_kernel(arrays[0], arrays[1], indptr, *arrays[2:], logodds, stamp, 40, 40, 0.85, -0.4,
+                                     0.5, -2.0, 3.5, 0.1, 0.6, 5, True, grouped)
         return logodds, stamp, counts
 
     order = np.lexsort((rng.random(len(points)), frame))  # each frame's points shuffled
@@ -153,6 +153,13 @@ def test_the_slab_kernel_grouping_beams_by_end_cell_changes_no_update() -> None:
     for other in (alone, shuffled):
         assert np.array_equal(grouped[0], other[0]) and np.array_equal(grouped[1], other[1])
         assert tuple(grouped[2]) == tuple(other[2])
+    # the threaded driver (frames collected ahead in threads, applied in frame order) makes the same state
+    for threads in (1, 2, 3):
+        lo, seen, report = map_logodds_slabs(clouds[0], geometry, z_lo=0.1, z_hi=0.6, n_slabs=5, l_occ=0.85,
+                                             l_free=-0.4, alpha=0.1, per_slab=True, threads=threads)
+        assert np.array_equal(lo, np.moveaxis(grouped[0].reshape(40, 40, 5), 2, 0))
+        assert np.array_equal(seen, np.moveaxis(grouped[1].reshape(40, 40, 5) >= 0, 2, 0))
+        assert (report["occupied_updates"], report["free_updates"]) == tuple(grouped[2])
 
 
 def test_the_cloud_beams_are_the_numpy_beams_to_the_bit_sorted_stably_by_frame() -> None:

@@ -278,46 +278,61 @@ def _frame_tally(f, indptr, origin_cells, origin_cont, end_cells, end_cont, end_
     return n_touched
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def slab_logodds_kernel(origin_cells, origin_cont, indptr, end_cells, end_cont, end_kind, logodds, stamp,
-                        width, height, frame_offset, d_occ, d_free, half_alpha, l_min, l_max, z_lo, z_hi, n,
-                        ground_end=True, lanes=1, grouped=True):
-    """Log-odds ray variant with slab free space, on flat ``logodds`` / ``stamp`` of ``H · W · n`` (cell-major:
-    slab ``s`` of cell ``i`` at ``i · n + s``, so a ray cell's slabs are neighbours in memory).
+@numba.njit(cache=True, nogil=True)
+def frame_collect(f, indptr, origin_cells, origin_cont, end_cells, end_cont, end_kind, width, height, half_alpha,
+                  z_lo, z_hi, n, ground_end, hits, seen, touched, masks, grouped=True):
+    """Frame ``f``'s touched (slab, cell) pairs into ``touched`` (hits flagged in ``hits``, ``seen`` stamped with
+    ``f``, ``masks`` all zero before and after): :func:`_frame_tally`. Returns how many; releases the GIL, so
+    frames can be collected in threads, each into its own buffers.
+    """
+    return _frame_tally(f, indptr, origin_cells, origin_cont, end_cells, end_cont, end_kind, width, height,
+                        half_alpha, z_lo, z_hi, n, ground_end, hits, seen, touched, f, masks, grouped)
 
-    As :func:`stages.grid._band_kernels.band_logodds_kernel`, per slab (:func:`_frame_tally`: the hits and
-    the passes of each frame's beams, collected per frame; ``n`` at most 64). Each frame updates each (slab,
-    cell) it touches once: occupied when one of its beams ends there (occupied wins, as the band kernel), else
-    free. ``lanes`` frames are collected at a time in parallel, each into its own buffers, and applied in frame
-    order (with clamping the order matters), so the result is the same for any number of lanes. ``stamp``
-    holds the last frame that touched a (slab, cell) (-1: never). Returns ``(n_occupied, n_free)`` updates.
+
+@numba.njit(cache=True, nogil=True)
+def frame_apply(touched, count, hits, logodds, stamp, tag, d_occ, d_free, l_min, l_max):
+    """Update the ``count`` pairs of ``touched`` once each, in frame ``tag``: occupied where ``hits`` (then
+    cleared), else free, clamped to ``l_min … l_max``; ``stamp`` the last frame of each. Returns ``(n_occupied,
+    n_free)``.
+    """
+    n_occ = 0
+    for k in range(count):
+        i = touched[k]
+        stamp[i] = tag
+        if hits[i] > 0:
+            logodds[i] = min(l_max, max(l_min, logodds[i] + d_occ))
+            n_occ += 1
+            hits[i] = 0
+        else:
+            logodds[i] = min(l_max, max(l_min, logodds[i] + d_free))
+    return n_occ, count - n_occ
+
+
+@numba.njit(cache=True, nogil=True)
+def slab_logodds_kernel(origin_cells, origin_cont, indptr, end_cells, end_cont, end_kind, logodds, stamp,
+                        width, height, d_occ, d_free, half_alpha, l_min, l_max, z_lo, z_hi, n, ground_end=True,
+                        grouped=True):
+    """Log-odds ray variant with slab free space, on flat ``logodds`` / ``stamp`` of ``H · W · n`` (cell-major:
+    slab ``s`` of cell ``i`` at ``i · n + s``, so a ray cell's slabs are neighbours in memory), frame by frame.
+
+    As :func:`stages.grid._band_kernels.band_logodds_kernel`, per slab (:func:`frame_collect`: the hits and
+    the passes of each frame's beams, collected per frame; ``n`` at most 64, then :func:`frame_apply`). Each
+    frame updates each (slab, cell) it touches once: occupied when one of its beams ends there (occupied
+    wins, as the band kernel), else free, in frame order (with clamping the order matters; the threaded
+    driver :func:`stages.grid.slabs.map_logodds_slabs` keeps it). ``stamp`` holds the last frame that touched
+    a (slab, cell) (-1: never). Returns ``(n_occupied, n_free)`` updates.
     """
     size = width * height * n
-    hits = np.zeros((lanes, size), np.uint8)
-    seen = np.full((lanes, size), -1, np.int32)
-    touched = np.empty((lanes, size), np.int32)
-    counts = np.zeros(lanes, np.int64)
-    masks = np.zeros((lanes, max(width, height)), np.uint64)
-    n_frames = origin_cells.shape[0]
+    hits = np.zeros(size, np.uint8)
+    seen = np.full(size, -1, np.int32)
+    touched = np.empty(size, np.int32)
+    masks = np.zeros(max(width, height), np.uint64)
     n_occ = 0
     n_free = 0
-    for f0 in range(0, n_frames, lanes):
-        for lane in numba.prange(lanes):
-            counts[lane] = 0
-            if f0 + lane < n_frames:
-                counts[lane] = _frame_tally(f0 + lane, indptr, origin_cells, origin_cont, end_cells, end_cont,
-                                            end_kind, width, height, half_alpha, z_lo, z_hi, n, ground_end,
-                                            hits[lane], seen[lane], touched[lane], frame_offset + f0 + lane,
-                                            masks[lane], grouped)
-        for lane in range(lanes):
-            for k in range(counts[lane]):
-                i = touched[lane, k]
-                stamp[i] = frame_offset + f0 + lane
-                if hits[lane, i] > 0:
-                    logodds[i] = min(l_max, max(l_min, logodds[i] + d_occ))
-                    n_occ += 1
-                else:
-                    logodds[i] = min(l_max, max(l_min, logodds[i] + d_free))
-                    n_free += 1
-                hits[lane, i] = 0
+    for f in range(origin_cells.shape[0]):
+        count = frame_collect(f, indptr, origin_cells, origin_cont, end_cells, end_cont, end_kind, width, height,
+                              half_alpha, z_lo, z_hi, n, ground_end, hits, seen, touched, masks, grouped)
+        o, fr = frame_apply(touched, count, hits, logodds, stamp, f, d_occ, d_free, l_min, l_max)
+        n_occ += o
+        n_free += fr
     return n_occ, n_free

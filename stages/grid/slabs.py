@@ -15,6 +15,8 @@ seat or a crate top (its solid below them never seen) do not make it free.
 from __future__ import annotations
 
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -22,7 +24,7 @@ from ..model import GROUND, IGNORED, CounterGrid, GridGeometry, PointMap
 from ..progress import ProgressCallback, tracked
 from ._counter_kernels import END_VISIT, RAY_HIT, RAY_PASS
 from ._slab_kernels import slab_cast_parallel
-from ._slab_logodds_kernels import slab_logodds_kernel
+from ._slab_logodds_kernels import frame_apply, frame_collect
 from .band import _beams_by_frame, _cloud_beams_3d, _continuous
 from .counters import default_threads
 from .geometry import MAX_CELLS
@@ -311,24 +313,38 @@ def map_logodds_slabs(cloud: PointMap, geometry: GridGeometry, *, z_lo: float, z
 
 def _logodds_batches(arrays: tuple, geometry: GridGeometry, l0: float, model: tuple, lanes: int,
                      progress: ProgressCallback | None) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """:func:`slab_logodds_kernel` over the frames of :func:`~stages.grid.band._beams_by_frame`'s ``arrays``, in
-    batches told to ``progress``: the cell-major state (log-odds, stamps) and the occupied / free updates.
+    """The slab log-odds of :func:`~stages.grid.band._beams_by_frame`'s ``arrays``: ``lanes`` threads collect
+    frames (:func:`frame_collect`, each into its own buffers, a few frames ahead) while this one applies them
+    in frame order (:func:`frame_apply`), so the state is the same for any number of lanes (with clamping the
+    order matters). Returns the cell-major state (log-odds, stamps) and the occupied / free updates.
     """
     indptr, origin, origin_cont, end_cells, end_cont, kind = arrays
-    n_frames = len(origin)
-    size = geometry.width * geometry.height * model[7]
+    d_occ, d_free, half_alpha, l_min, l_max, z_lo, z_hi, n, ground_end = model
+    n_frames, width, height = len(origin), geometry.width, geometry.height
+    size = width * height * n
     logodds = np.full(size, l0, np.float64)
     stamp = np.full(size, -1, np.int32)
+    slots = [(np.zeros(size, np.uint8), np.full(size, -1, np.int32), np.empty(size, np.int32),
+              np.zeros(max(width, height), np.uint64)) for _ in range(1 if lanes == 1 else lanes + 1)]
+
+    def collect(f: int, slot: int) -> int:
+        return int(frame_collect(f, indptr, origin, origin_cont, end_cells, end_cont, kind, width, height,
+                                 half_alpha, z_lo, z_hi, n, ground_end, *slots[slot], True))
     n_occ = n_free = 0
-    n_batches = 1 if progress is None else min(50, max(1, n_frames // 20))
-    bounds = np.linspace(0, n_frames, n_batches + 1).astype(np.int64)
-    for b in tracked(range(n_batches), total=n_batches, description="log-odds (slabs)", progress=progress):
-        f0, f1 = bounds[b], bounds[b + 1]
-        e0, e1 = indptr[f0], indptr[f1]
-        o, fr = slab_logodds_kernel(origin[f0:f1], origin_cont[f0:f1], indptr[f0:f1 + 1] - e0, end_cells[e0:e1],
-                                    end_cont[e0:e1], kind[e0:e1], logodds, stamp, geometry.width, geometry.height,
-                                    int(f0), *model, max(1, min(lanes, int(f1 - f0))), True)
-        n_occ, n_free = n_occ + int(o), n_free + int(fr)
+    with ThreadPoolExecutor(lanes) as pool:
+        pending: deque = deque()
+        free, ahead = list(range(len(slots))), 0
+        for f in tracked(range(n_frames), total=n_frames, description="log-odds (slabs)", progress=progress):
+            while lanes > 1 and free and ahead < n_frames:
+                slot = free.pop()
+                pending.append((slot, pool.submit(collect, ahead, slot)))
+                ahead += 1
+            slot, count = (pending.popleft() if lanes > 1 else (0, None))
+            count = collect(f, 0) if lanes == 1 else count.result()
+            o, fr = frame_apply(slots[slot][2], count, slots[slot][0], logodds, stamp, f, d_occ, d_free, l_min,
+                                l_max)
+            n_occ, n_free = n_occ + int(o), n_free + int(fr)
+            free.append(slot)
     return logodds, stamp, n_occ, n_free
 
 
