@@ -165,7 +165,7 @@ def test_the_slab_kernel_grouping_beams_by_end_cell_changes_no_update() -> None:
 def test_the_cloud_beams_are_the_numpy_beams_to_the_bit_sorted_stably_by_frame() -> None:
     """``_cloud_beams_3d`` (one compiled pass) against its NumPy formulation: observations in a shuffled order,
     ignored points, beams at and beyond ``z_max`` (shortened to ``clear_range``, or skipped without it)."""
-    from stages.grid.band import _cloud_beams_3d
+    from stages.grid.band import _beams_by_frame, _cloud_beams_3d
 
     rng = np.random.default_rng(5)
     n_frames, n_points = 4, 3000
@@ -193,3 +193,7 @@ def test_the_cloud_beams_are_the_numpy_beams_to_the_bit_sorted_stably_by_frame()
                                    "ground": int((cls[obs_point[use]][keep] == GROUND).sum()),
                                    "skipped": int((~use).sum() + (~keep).sum())}
         assert 0 < beams["counts"]["clears"] and (clear > 0 or (~keep).any())
+        for geometry in (GridGeometry(-5.0, -5.0, 0.1, 100, 100), GridGeometry(-4.987, 0.013, 0.07, 90, 90)):
+            cells, cont = _beams_by_frame(cloud, geometry, beams)[3:5]  # on and off the lattice of whole cells
+            assert np.array_equal(cells, geometry.cell_of(beams["end"][:, :2]))
+            assert np.array_equal(cont[:, 0], (beams["end"][:, 0] - geometry.origin_x) / geometry.resolution)

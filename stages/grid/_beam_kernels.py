@@ -65,3 +65,25 @@ def cloud_beams_by_frame(points, point_class, obs_point, obs_frame, frame_positi
             end[i, a] = frame_position[f, a] + (points[p, a] - frame_position[f, a]) * scale[k]
         kinds[i] = kind[k]
     return indptr, end, kinds, counts
+
+
+@numba.njit(cache=True, nogil=True)
+def beam_cells(end, origin_x, origin_y, resolution, on_lattice_x, k_x, on_lattice_y, k_y):
+    """The end points' cells and continuous grid coordinates, as :meth:`~stages.model.GridGeometry.cell_of`
+    and :func:`stages.grid.band._continuous` compute them (``on_lattice_*``: the origin is ``k_*`` whole cells,
+    the cell is ``floor(v / resolution) - k``; else ``floor((v - origin) / resolution)``).
+    """
+    m = end.shape[0]
+    cells = np.empty((m, 2), np.int64)
+    cont = np.empty((m, 3))
+    for i in range(m):
+        x = end[i, 0]
+        y = end[i, 1]
+        cells[i, 0] = int(math.floor(x / resolution)) - k_x if on_lattice_x else int(math.floor((x - origin_x)
+                                                                                                 / resolution))
+        cells[i, 1] = int(math.floor(y / resolution)) - k_y if on_lattice_y else int(math.floor((y - origin_y)
+                                                                                                 / resolution))
+        cont[i, 0] = (x - origin_x) / resolution
+        cont[i, 1] = (y - origin_y) / resolution
+        cont[i, 2] = end[i, 2]
+    return cells, cont

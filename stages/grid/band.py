@@ -17,7 +17,7 @@ import numpy as np
 from ..model import GROUND, IGNORED, OBSTACLE, CounterGrid, GridGeometry, PointMap
 from ..progress import ProgressCallback, tracked
 from ._band_kernels import band_cast_parallel, band_logodds_kernel
-from ._beam_kernels import cloud_beams_by_frame
+from ._beam_kernels import beam_cells, cloud_beams_by_frame
 from ._counter_kernels import END_VISIT, RAY_HIT, RAY_PASS
 from .counters import default_threads
 from .geometry import MAX_CELLS
@@ -170,8 +170,11 @@ def _beams_by_frame(cloud: PointMap, geometry: GridGeometry, beams: dict) -> tup
     end = beams["end"]
     origin = np.ascontiguousarray(geometry.cell_of(cloud.frame_position[:, :2]), np.int64)
     origin_cont = np.ascontiguousarray(_continuous(geometry, cloud.frame_position))
-    end_cells = np.ascontiguousarray(geometry.cell_of(end[:, :2]), np.int64)
-    end_cont = np.ascontiguousarray(_continuous(geometry, end))
+    res = geometry.resolution
+    k_x, k_y = geometry.origin_x / res, geometry.origin_y / res  # GridGeometry.cell_of's rule
+    end_cells, end_cont = beam_cells(np.ascontiguousarray(end, np.float64), float(geometry.origin_x),
+                                     float(geometry.origin_y), float(res), abs(k_x - round(k_x)) < 1e-9,
+                                     int(round(k_x)), abs(k_y - round(k_y)) < 1e-9, int(round(k_y)))
     return beams["indptr"], origin, origin_cont, end_cells, end_cont, beams["kind"]
 
 
