@@ -221,7 +221,10 @@ def _total(visit16: np.ndarray, over: np.ndarray) -> np.ndarray:
 class CounterBuffers:
     """Flat counter buffers of one grid (uint16 visits with int32 overflow, int32 hits, bitmaps).
 
-    Used by the batch kernel (one per thread) and by the online mapper (kept between keyframes).
+    Used by the batch kernel (one chunk per thread) and by the online mapper (kept between keyframes). A row
+    per chunk: ``visit`` uint16, ``over``, ``occupied`` int32 (``W·H``), ``state`` int64 (2: the global
+    counters' spill budget and whether ``over`` was written); local: bitmaps ``seen`` / ``hit`` (uint64,
+    ``ceil(W·H / 64)`` words) and int64 touched lists; unused: 1.
     """
 
     def __init__(self, width: int, height: int, local: bool, chunks: int = 1) -> None:
@@ -314,7 +317,9 @@ def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, 
     ``row_bands`` (global counters) picks the scheme; by default bands when there are no more rays than
     grid cells. Each band's thread walks every ray, so with many short rays on a small grid (W2: 3 rays
     a cell) the per-ray set-up outweighs the per-thread buffers and their sum that bands save (W1: 0.16).
-    Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom.
+    Bands need global counters, ``n_chunks > 1`` and ``height >= 2 · n_chunks``; else ``n_chunks`` chunks (same
+    counts). Returns ``(visit, occupied)`` as (height, width) int32, row 0 = bottom; ``occupied`` is the
+    buffer itself, not a copy, when there is one set of buffers (bands, or one chunk).
     """
     if row_bands is None:
         row_bands = len(end_cells) <= width * height
