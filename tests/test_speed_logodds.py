@@ -203,11 +203,13 @@ def test_frame_flags_trace_the_first_of_identical_beams_only():
         w, h = int(rng.integers(1, 8)), int(rng.integers(1, 8))  # small grids: many repeated end cells
         origins, indptr, ends, kinds = random_frames(rng, w, h)
         assert frame_flags(indptr, ends, kinds, w, h).tolist() == reference_flags(indptr, ends, kinds, w, h)
-    # frames of thousands of beams: the hash table's probing across collisions
+    # frames of thousands of beams, many repeated, on a large grid (the hash table: probing across
+    # collisions) and on a small one (more beams than cells: the per-cell grid)
     indptr = np.array([0, 3000, 3001, 9000])
     ends = rng.integers(-2, 60, (9000, 2))
     kinds = rng.integers(0, 2, 9000).astype(np.uint8)
-    assert frame_flags(indptr, ends, kinds, 55, 50).tolist() == reference_flags(indptr, ends, kinds, 55, 50)
+    for w, h in ((55, 50), (3000, 2000)):
+        assert frame_flags(indptr, ends, kinds, w, h).tolist() == reference_flags(indptr, ends, kinds, w, h)
 
 
 def test_fixed_point_offsets_are_the_bresenham_offsets_below_the_long_line_limit():

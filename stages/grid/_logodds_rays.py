@@ -30,16 +30,47 @@ LONG_LINE = 1 << 19  #: lines with at least this many steps (``ddx``) take the B
 
 
 @numba.njit(cache=True, nogil=True)
+def _grid_flags(indptr, end_cells, end_kind, width, height):
+    """:func:`frame_flags` with a temporary per-cell grid (frame × 8 + the kinds traced): for many beams a cell."""
+    cast = np.full(width * height, -1, np.int32)
+    flags = np.zeros(end_kind.shape[0], np.uint8)
+    for f in range(indptr.shape[0] - 1):
+        for e in range(indptr[f], indptr[f + 1]):
+            hit = end_kind[e] == BEAM_HIT
+            ex = end_cells[e, 0]
+            ey = end_cells[e, 1]
+            if not (0 <= ex < width and 0 <= ey < height):
+                flags[e] = 3 if hit else 2
+                continue
+            v = cast[ey * width + ex]
+            bits = v & 7 if (v >> 3) == f else 0
+            free_bit = 2 if hit else 4
+            out = 0
+            if hit and not bits & 1:
+                out |= 1
+                bits |= 1
+            if not bits & free_bit:
+                out |= 2
+                bits |= free_bit
+            cast[ey * width + ex] = f * 8 + bits
+            flags[e] = out
+    return flags
+
+
+@numba.njit(cache=True, nogil=True)
 def frame_flags(indptr, end_cells, end_kind, width, height):
     """Which beams to trace: bit 1 in the occupied pass, bit 2 in the free pass (the first of identical beams).
 
     Identical beams (same frame, end cell and kind) give identical updates, and a cell takes one update
     per frame, so tracing them once changes nothing but the time; end cells outside the grid are always
-    traced. Each frame's end cells are kept in a hash table with at least twice as many slots as the
-    largest frame has beams, each slot tagged with the frame that filled it (so it is never cleared): it
-    stays in cache, where the former per-cell ``cast`` grid (int32, the grid's size) took a cache miss a
-    beam.
+    traced. With fewer beams than a quarter of the cells, each frame's end cells are kept in a hash table
+    with at least twice as many slots as the largest frame has beams, each slot tagged with the frame that
+    filled it (so it is never cleared): it stays in cache, where a per-cell grid takes a cache miss a beam
+    (W1: 0.21 s → 0.03–0.06 s); with more, a temporary per-cell grid (:func:`_grid_flags`; W2, 3 beams a
+    cell: the hash table cost twice as much).
     """
+    if 4 * end_kind.shape[0] >= width * height:
+        return _grid_flags(indptr, end_cells, end_kind, width, height)
     most = 1
     for f in range(indptr.shape[0] - 1):
         most = max(most, indptr[f + 1] - indptr[f])
