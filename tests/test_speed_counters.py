@@ -123,13 +123,55 @@ def test_counts_spill_exactly_across_calls_and_after_set_counters():
 
 
 def test_rays_longer_than_the_fixed_point_walk_takes_count_alike():
-    # rays of FX_MAX major steps or more take the error walk (shorter ones, as in the tests above, the
-    # fixed-point walk): steep and shallow, up and down, serially and in bands (1-2 s: the Python
-    # reference walks 128,000 cells)
+    # rays of FX_MAX major steps or more take the error walk (shorter ones the fixed-point walk): steep and
+    # shallow, up and down, serially and in bands; against the reference line's closed form (_line_counts)
     n = FX_MAX + 3
     for w, h, origins, rays in ((4, n, [(1, 0), (2, n - 1)], [[(3, n - 1, RAY_HIT)], [(0, 0, RAY_PASS)]]),
                                 (n, 4, [(0, 1), (n - 1, 2)], [[(n - 1, 3, RAY_HIT)], [(0, 0, RAY_PASS)]])):
-        reference = reference_counters(origins, rays, w, h, False)
+        expected = sum(_line_counts(w, h, *o, x, y) for o, frame in zip(origins, rays, strict=True)
+                       for x, y, _ in frame)
         for threads in (1, 2):
-            got = cast_counters(*_kernel_inputs(origins, rays), width=w, height=h, local=False, threads=threads)
-            assert all(np.array_equal(a, b) for a, b in zip(got, reference, strict=True)), (w, h, threads)
+            visit, occupied = cast_counters(*_kernel_inputs(origins, rays), width=w, height=h, local=False,
+                                            threads=threads)
+            assert np.array_equal(visit, expected) and occupied.sum() == 1, (w, h, threads)
+
+
+def _line_counts(w, h, x0, y0, x1, y1):
+    """The counts of the reference's line by its closed form (cell ``t`` from the left / bottom end has the
+    minor offset ``(2 ddy t + ddx) // (2 ddx)``), with NumPy: for lines too long for the Python reference."""
+    steep = abs(y1 - y0) > abs(x1 - x0)
+    if steep:
+        x0, y0, x1, y1 = y0, x0, y1, x1
+    if x0 > x1:
+        x0, y0, x1, y1 = x1, y1, x0, y0
+    ddx, ddy = x1 - x0, abs(y1 - y0)
+    t = np.arange(ddx + 1)
+    a, m = x0 + t, y0 + (1 if y1 >= y0 else -1) * ((2 * ddy * t + ddx) // (2 * ddx))
+    counts = np.zeros((h, w), np.int32)
+    np.add.at(counts, (a, m) if steep else (m, a), 1)
+    return counts
+
+
+def test_the_line_closed_form_is_the_reference_line():
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        x0, y0, x1, y1 = (int(v) for v in rng.integers(0, 30, 4))
+        if (x0, y0) != (x1, y1):
+            expected, _ = reference_counters([(x0, y0)], [[(x1, y1, RAY_PASS)]], 30, 30, False)
+            assert np.array_equal(_line_counts(30, 30, x0, y0, x1, y1), expected)
+
+
+def test_the_fixed_point_walk_is_exact_up_to_its_limit():
+    # lines of FX_MAX - 1 major steps at slopes whose 32.32 steps round (ddy / ddx = 97 / 31999 ...), steep
+    # and shallow, both directions, from sensors at either end; in bands the walk starts mid-line
+    n = FX_MAX
+    for w, h in ((98, n), (n, 98)):
+        ends = [(97, n - 1), (13, n - 1), (1, n - 1), (96, 1)] if h == n else [(n - 1, 97), (n - 1, 13), (1, 96)]
+        origins = [(0, 0), (w - 1, h - 1)]
+        frames = [[(x, y, RAY_HIT) for x, y in ends], [(w - 1 - x, h - 1 - y, RAY_HIT) for x, y in ends]]
+        expected = sum(_line_counts(w, h, *o, x, y) for o, rays in zip(origins, frames, strict=True)
+                       for x, y, _ in rays)
+        for threads in (1, 2, 3):
+            visit, _ = cast_counters(*_kernel_inputs(origins, frames), width=w, height=h, local=False,
+                                     threads=threads)
+            assert np.array_equal(visit, expected), (w, h, threads)
