@@ -118,10 +118,11 @@ def test_column_free_bottom_needs_column_free_space() -> None:
         params(free_space="band", column_free="bottom")
 
 
-def test_the_slab_kernel_grouping_beams_by_end_cell_changes_no_update() -> None:
-    """Many beams of a frame end in one cell (block-median points of neighbouring pixels): the kernel walks
-    each (end cell, end slab, kind) group's line once, OR-ing its beams' slabs per cell. Against every beam
-    walked on its own, and against the beams of each frame shuffled, the state is the same to the bit."""
+def test_the_slab_kernel_state_is_the_same_whatever_the_order_of_a_frames_beams_and_the_threads() -> None:
+    """Many beams of a frame end in one cell (block-median points of neighbouring pixels): the kernel collects
+    a frame's hits and passes as slab bit masks per cell (their union) before updating each (slab, cell) once.
+    With each frame's beams shuffled, and with the frames collected in 1, 2 or 3 threads, the state is the same
+    to the bit."""
     from stages.grid._slab_logodds_kernels import slab_logodds_kernel
     from stages.grid.band import _beams_by_frame, _cloud_beams_3d
 
@@ -137,22 +138,21 @@ def test_the_slab_kernel_grouping_beams_by_end_cell_changes_no_update() -> None:
     cls = np.where(points[:, 2] < 0.1, GROUND, OBSTACLE).astype(np.uint8)
     geometry = GridGeometry(0.0, 0.0, 0.1, 40, 40)
 
-    def run(cloud, grouped):
+    def run(cloud):
         indptr, *arrays = _beams_by_frame(cloud, geometry, _cloud_beams_3d(cloud, z_max=6.0, clear_range=6.0))
         logodds, stamp = np.zeros(40 * 40 * 5), np.full(40 * 40 * 5, -1, np.int32)
         counts = slab_logodds_kernel(arrays[0], arrays[1], indptr, *arrays[2:], logodds, stamp, 40, 40, 0.85, -0.4,
-                                     0.5, -2.0, 3.5, 0.1, 0.6, 5, True, grouped)
+                                     0.5, -2.0, 3.5, 0.1, 0.6, 5, True)
         return logodds, stamp, counts
 
     order = np.lexsort((rng.random(len(points)), frame))  # each frame's points shuffled
     poses = (np.zeros(n_frames), sensors, np.repeat(np.eye(3)[None], n_frames, 0))
     clouds = [PointMap(*poses, pts, c, frame, np.arange(len(points), dtype=np.int32))
               for pts, c in ((points, cls), (points[order], cls[order]))]
-    grouped, alone, shuffled = run(clouds[0], True), run(clouds[0], False), run(clouds[1], True)
-    assert grouped[2][0] > 0 and grouped[2][1] > 0
-    for other in (alone, shuffled):
-        assert np.array_equal(grouped[0], other[0]) and np.array_equal(grouped[1], other[1])
-        assert tuple(grouped[2]) == tuple(other[2])
+    grouped, shuffled = run(clouds[0]), run(clouds[1])
+    assert grouped[2][0] > 0 and grouped[2][1] > 0 and (grouped[1] >= 0).sum() > 500
+    assert np.array_equal(grouped[0], shuffled[0]) and np.array_equal(grouped[1], shuffled[1])
+    assert tuple(grouped[2]) == tuple(shuffled[2])
     # the threaded driver (frames collected ahead in threads, applied in frame order) makes the same state
     for threads in (1, 2, 3):
         lo, seen, report = map_logodds_slabs(clouds[0], geometry, z_lo=0.1, z_hi=0.6, n_slabs=5, l_occ=0.85,

@@ -324,12 +324,12 @@ def _logodds_batches(arrays: tuple, geometry: GridGeometry, l0: float, model: tu
     size = width * height * n
     logodds = np.full(size, l0, np.float64)
     stamp = np.full(size, -1, np.int32)
-    slots = [(np.zeros(size, np.uint8), np.full(size, -1, np.int32), np.empty(size, np.int32),
-              np.zeros(max(width, height), np.uint64)) for _ in range(1 if lanes == 1 else lanes + 1)]
+    slots = [(np.zeros(width * height, np.uint64), np.zeros(width * height, np.uint64),
+              np.empty(width * height, np.int32)) for _ in range(1 if lanes == 1 else lanes + 1)]
 
     def collect(f: int, slot: int) -> int:
         return int(frame_collect(f, indptr, origin, origin_cont, end_cells, end_cont, kind, width, height,
-                                 half_alpha, z_lo, z_hi, n, ground_end, *slots[slot], True))
+                                 half_alpha, z_lo, z_hi, n, ground_end, *slots[slot]))
     n_occ = n_free = 0
     with ThreadPoolExecutor(lanes) as pool:
         pending: deque = deque()
@@ -341,8 +341,8 @@ def _logodds_batches(arrays: tuple, geometry: GridGeometry, l0: float, model: tu
                 ahead += 1
             slot, count = (pending.popleft() if lanes > 1 else (0, None))
             count = collect(f, 0) if lanes == 1 else count.result()
-            o, fr = frame_apply(slots[slot][2], count, slots[slot][0], logodds, stamp, f, d_occ, d_free, l_min,
-                                l_max)
+            o, fr = frame_apply(slots[slot][2], count, slots[slot][0], slots[slot][1], logodds, stamp, f, n, d_occ,
+                                d_free, l_min, l_max)
             n_occ, n_free = n_occ + int(o), n_free + int(fr)
             free.append(slot)
     return logodds, stamp, n_occ, n_free
