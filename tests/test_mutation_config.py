@@ -24,9 +24,9 @@ from pipeline.registry import all_stages
 MARK = "# <-"
 ROOM = "output_dir: out\nstages:\n  - stage: load.synthetic_room\n"
 TO_TERNARY = ROOM + "  - stage: grid.counters\n  - stage: post.probability\n  - stage: post.threshold\n"
-ALL_CLOUD_MAKERS = ("classify.floor_band, classify.height, classify.slope, filter.crop, filter.outliers, filter.voxel, load.orbslam, "
-                    "load.rgbd, load.rgbd_keypoints, load.rosbag, load.scans, load.synthetic, load.synthetic_room, "
-                    "transform.align_floor, transform.align_trajectory, transform.depth_to_cloud, "
+ALL_CLOUD_MAKERS = ("classify.floor_band, classify.height, classify.slope, filter.crop, filter.outliers, filter.voxel, "
+                    "load.orbslam, load.rgbd, load.rgbd_keypoints, load.rosbag, load.scans, load.synthetic, "
+                    "load.synthetic_room, transform.align_floor, transform.align_trajectory, transform.depth_to_cloud, "
                     "transform.ground_frame")
 
 # (id, config text, the expected problems: (line, message) in order; a line marked "# <-" is the first's)
