@@ -242,7 +242,7 @@ def test_rerun_recomputes_only_what_changed(local_batch, tmp_path, capsys):
     runs = {r["id"]: r for r in json.loads((out / "batch.json").read_text())["runs"]}
     assert runs["demo-resolution=0.1"]["computed"] == 0 and runs["broken"]["status"] == "failed"
     assert run_files(out / "demo-resolution=0.1") == run_files(local_batch["out"] / "demo-resolution=0.1")
-    assert batch_main([*args[:-4], "--only", "demo-resolution=0.1", "--set", "sparse.map.free_thresh=0.6"]) == 0
+    assert batch_main([*args[:-4], "--only", "demo-resolution=0.1", "--set", "sparse.map.occupied_thresh=0.98"]) == 0
     (run,) = json.loads((out / "batch.json").read_text())["runs"]
     assert [s["name"] for s in run["stages"] if s["status"] == "computed"] == ["sparse.map"]
     assert "(1 computed, 7 cached)" in capsys.readouterr().out
