@@ -182,8 +182,8 @@ def test_counts_past_65535_carry_exactly(local, threads):
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_steep_counts_past_65535_carry_exactly(threads):
-    # steep rays count in the transposed buffer, added back in tiles (_add_counts): its overflow carry too,
-    # on a grid that is no multiple of the 64-cell tiles
+    # 70,000 steep rays through the same cells: more than a uint16 holds and more than one spill budget
+    # (61,440 rays), so the counts past 65,535 come from the spills into `over`; on a grid of 70 columns
     n = 70_000
     origins = np.array([[1, 0], [0, 0]])
     ends = np.concatenate([np.tile([[1, 66]], (n, 1)), [[69, 1]]])  # n steep rays in frame 0, one shallow ray
