@@ -29,6 +29,22 @@ SHIFT = 40  #: fraction bits of the walks' fixed-point minor offset (see :mod:`s
 LONG_LINE = 1 << 19  #: lines with at least this many steps (``ddx``) take the Bresenham error walk
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _trace_bits(bits, hit):
+    """A beam's trace flags (bit 1 occupied pass, bit 2 free pass) given the kinds its end cell has traced
+    this frame (``bits``: 1 a return, 2 a return's free pass, 4 a no-return's free pass); the new ``bits``.
+    """
+    free_bit = 2 if hit else 4
+    out = 0
+    if hit and not bits & 1:
+        out |= 1
+        bits |= 1
+    if not bits & free_bit:
+        out |= 2
+        bits |= free_bit
+    return out, bits
+
+
 @numba.njit(cache=True, nogil=True)
 def _grid_flags(indptr, end_cells, end_kind, width, height):
     """:func:`frame_flags` with a temporary per-cell grid (frame × 8 + the kinds traced): for many beams a cell."""
@@ -43,17 +59,8 @@ def _grid_flags(indptr, end_cells, end_kind, width, height):
                 flags[e] = 3 if hit else 2
                 continue
             v = cast[ey * width + ex]
-            bits = v & 7 if (v >> 3) == f else 0
-            free_bit = 2 if hit else 4
-            out = 0
-            if hit and not bits & 1:
-                out |= 1
-                bits |= 1
-            if not bits & free_bit:
-                out |= 2
-                bits |= free_bit
+            flags[e], bits = _trace_bits(v & 7 if (v >> 3) == f else 0, hit)
             cast[ey * width + ex] = f * 8 + bits
-            flags[e] = out
     return flags
 
 
@@ -98,17 +105,7 @@ def frame_flags(indptr, end_cells, end_kind, width, height):
                 owner[h] = f
                 keys[h] = key
                 traced[h] = 0
-            bits = traced[h]
-            free_bit = 2 if hit else 4
-            out = 0
-            if hit and not bits & 1:
-                out |= 1
-                bits |= 1
-            if not bits & free_bit:
-                out |= 2
-                bits |= free_bit
-            traced[h] = bits
-            flags[e] = out
+            flags[e], traced[h] = _trace_bits(traced[h], hit)
     return flags
 
 
