@@ -39,7 +39,7 @@ from .config_checks import (
     format_pydantic_error,
     run_settings,
 )
-from .config_yaml import ConfigLoader, _Lines, read_config_file, yaml_load  # noqa: F401 (re-exported)
+from .config_yaml import ConfigLoader, _Lines, lines_of, read_config_file, yaml_load  # noqa: F401 (re-exported)
 from .errors import ConfigError
 from .registry import STANDS_IN, StageParams, StageSpec, all_stages, did_you_mean, path_role
 
@@ -345,7 +345,7 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: a config must be a mapping with a 'stages' list")
-    v = _Validation(source, _Lines(text), all_stages(), overridden=dict(overridden or {}))
+    v = _Validation(source, lines_of(text), all_stages(), overridden=dict(overridden or {}))
     raw_stages = _check_top_level(v, data)
     out_dir, cache_path = _resolve_dirs(v, data, base, output_dir, cache_dir)
     max_memory, allow_outside, description = run_settings(v.problem, data)

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from yaml.composer import Composer
 
 from .errors import ConfigError
 
@@ -29,15 +30,11 @@ class ConfigYAMLError(yaml.MarkedYAMLError):
     """A YAML document the config loader refuses (too many aliases, too deep, a duplicate key)."""
 
 
-class ConfigLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, reading floats as YAML 1.2 does: ``1e-3`` is a float, not a string.
+class _BoundedComposer(Composer):
+    """The config rules at composition: the nesting depth, the expanded size, no duplicate keys. Shared by
+    :class:`ConfigLoader` (PyYAML's pure-Python reader) and :class:`_FastConfigLoader` (libyaml's events)."""
 
-    It bounds the nesting depth and the expanded size of the document, and rejects duplicate keys.
-    """
-
-    def __init__(self, stream: Any) -> None:
-        super().__init__(stream)
-        self._depth = 0
+    _depth = 0
 
     def compose_node(self, parent: Any, index: Any) -> Any:
         self._depth += 1
@@ -67,6 +64,13 @@ class ConfigLoader(yaml.SafeLoader):
         node = super().compose_document()
         _check_expanded_size(node)
         return node
+
+
+class ConfigLoader(_BoundedComposer, yaml.SafeLoader):
+    """PyYAML's safe loader, reading floats as YAML 1.2 does: ``1e-3`` is a float, not a string.
+
+    It bounds the nesting depth and the expanded size of the document, and rejects duplicate keys.
+    """
 
 
 def _check_expanded_size(root: Any) -> None:
@@ -108,9 +112,57 @@ ConfigLoader.add_implicit_resolver(
     list("-+0123456789."))
 
 
-def yaml_load(text: str):
-    """Parse YAML with :class:`ConfigLoader` (safe: plain data only, no Python objects; bounded)."""
-    return yaml.load(text, Loader=ConfigLoader)
+try:  # libyaml's parser, when PyYAML was built with it
+    from yaml.cyaml import CParser
+except ImportError:  # pragma: no cover (every PyYAML wheel of the supported platforms has it)
+    CParser = None
+
+if CParser is not None:
+    class _FastConfigLoader(_BoundedComposer, CParser, yaml.constructor.SafeConstructor, yaml.resolver.Resolver):
+        """:class:`ConfigLoader`'s rules over libyaml's events: the same composer (depth, duplicate keys,
+        expanded size), constructor and resolver, in Python; only the scanner and parser are C (about ten
+        times faster on a config). Whatever it refuses is read again by :class:`ConfigLoader`, whose error
+        is the one reported (libyaml words its errors differently)."""
+
+        yaml_implicit_resolvers = ConfigLoader.yaml_implicit_resolvers
+
+        def __init__(self, stream: Any) -> None:
+            CParser.__init__(self, stream)
+            Composer.__init__(self)
+            yaml.constructor.SafeConstructor.__init__(self)
+            yaml.resolver.Resolver.__init__(self)
+
+    _LOADERS: tuple[type, ...] = (_FastConfigLoader, ConfigLoader)
+else:  # pragma: no cover
+    _LOADERS = (ConfigLoader,)
+
+
+def _compose(loader_class: type, text: str) -> tuple[Any, Any]:
+    """``(loader, root node)`` of ``text`` read by ``loader_class``."""
+    loader = loader_class(text)
+    try:
+        return loader, loader.get_single_node()
+    finally:
+        loader.dispose()
+
+
+#: where libyaml reads a document PyYAML's pure-Python reader refuses: a tab that PyYAML takes for no white
+#: space, a ``?`` inside a plain scalar of a flow collection (``{a?b: 1}``); and a BOM past the start (the
+#: same data, other columns). A text with any of them is read by the pure-Python reader only.
+PURE_PYTHON_ONLY = ("\t", "?", "\ufeff")
+
+
+def compose(text: str) -> tuple[Any, Any]:
+    """``(loader, root node)``: composed from libyaml's events, or by the pure-Python reader when those fail
+    (which then raises its own error, or reads what libyaml refused) or the text has a character of
+    :data:`PURE_PYTHON_ONLY`. Either way the same nodes, tags, values and lines
+    (``tests/test_startup_yaml.py`` compares the two readers on mutated configs)."""
+    if len(_LOADERS) > 1 and not any(c in text for c in PURE_PYTHON_ONLY):
+        try:
+            return _compose(_LOADERS[0], text)
+        except (yaml.YAMLError, ValueError):  # (ValueError: a str libyaml cannot take, e.g. a lone surrogate)
+            pass
+    return _compose(_LOADERS[-1], text)
 
 
 class _Lines:
@@ -124,11 +176,19 @@ class _Lines:
         if text is None:
             return
         try:
-            node = yaml.compose(text, Loader=ConfigLoader)
+            _, node = compose(text)
         except yaml.YAMLError:
             return
         self._seen: set[int] = set()
         self._walk(node, ())
+
+    @classmethod
+    def of_node(cls, node: Any) -> _Lines:
+        """The index of a composed document."""
+        lines = cls(None)
+        lines._seen = set()
+        lines._walk(node, ())
+        return lines
 
     def _walk(self, node: Any, path: tuple) -> None:
         if node is None:
@@ -151,6 +211,40 @@ class _Lines:
                 return self.lines[path]
             path = path[:-1]
         return self.lines.get(())
+
+
+#: the key → line index of the text ``yaml_load`` read last: ``(text, lines)``, so that validating the
+#: config just read does not compose it a second time
+_last_lines: tuple[str, _Lines] | None = None
+
+
+def yaml_load(text: str):
+    """Parse YAML with :class:`ConfigLoader`'s rules (safe: plain data only, no Python objects; bounded)."""
+    global _last_lines
+    loader, node = compose(text)
+    if node is None:
+        return None
+    try:  # before construction, which rewrites merge keys in place
+        _last_lines = (text, _Lines.of_node(node))
+    except TypeError:  # a key that is a list or mapping: refused by the constructor below
+        pass
+    try:
+        return loader.construct_document(node)
+    except Exception:
+        if type(loader) is ConfigLoader:
+            raise
+    # a value the constructor refuses (a bad tagged value): the pure-Python reader's error, whose marks
+    # quote the line (libyaml's marks carry no text)
+    loader, node = _compose(ConfigLoader, text)
+    return loader.construct_document(node)
+
+
+def lines_of(text: str | None) -> _Lines:
+    """:class:`_Lines` of ``text``, from the last ``yaml_load`` when it read this text."""
+    last = _last_lines
+    if text is not None and last is not None and last[0] == text:
+        return last[1]
+    return _Lines(text)
 
 
 def _read_text(path: Path) -> str:
