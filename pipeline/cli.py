@@ -38,15 +38,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 BATCH_HELP = "run a batch file: many configs, sequences and parameter grids, on local processes or Dask"
 
 
-def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
-    """The command line parser. The ``batch`` command's own parser (and the batch machinery it imports:
-    process pools, Dask hooks, reports) is built only when ``argv`` names that command."""
-    parser = argparse.ArgumentParser(prog="cloudgrid", description="Point clouds, depth and scans with "
-                                     "poses → 2D occupancy grid maps (ROS map_server / Nav2).")
-    parser.add_argument("--version", action="version", version=f"cloudgrid {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-
-    p_run = sub.add_parser("run", help="run a pipeline config (no config: the embedded demo)")
+def _add_run(sub) -> None:
+    p_run = sub.add_parser("run", help=COMMAND_HELP["run"])
     p_run.add_argument("config", nargs="?", help="pipeline YAML (omit for the embedded default)")
     _add_run_options(p_run)
     p_run.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
@@ -54,16 +47,22 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p_run.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                        help="progress bars (default: when stderr is a terminal)")
 
-    p_val = sub.add_parser("validate", help="check a config without reading any data")
+
+def _add_validate(sub) -> None:
+    p_val = sub.add_parser("validate", help=COMMAND_HELP["validate"])
     p_val.add_argument("config")
     _add_run_options(p_val)
 
-    p_stages = sub.add_parser("stages", help="list the stages and their params")
+
+def _add_stages(sub) -> None:
+    p_stages = sub.add_parser("stages", help=COMMAND_HELP["stages"])
     p_stages.add_argument("name", nargs="?", help="show one stage only")
     p_stages.add_argument("--markdown", action="store_true", help="the whole reference as Markdown "
                           "(docs/stages.md is this output)")
 
-    p_online = sub.add_parser("online", help="replay a config's keyframes as a stream into an incremental map")
+
+def _add_online(sub) -> None:
+    p_online = sub.add_parser("online", help=COMMAND_HELP["online"])
     p_online.add_argument("config", nargs="?", help="pipeline YAML with a grid.counters stage (omit: the demo)")
     _add_run_options(p_online)
     p_online.add_argument("--snapshot-every", type=int, default=100, metavar="K",
@@ -73,8 +72,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p_online.add_argument("--pose-tolerance", type=float, default=0.05, metavar="UNITS",
                           help="keyframe motion that counts as a pose change (loop closure), map units")
 
-    p_cmp = sub.add_parser("compare", help="score a map_server map against a reference map or a published map "
-                           "picture (metrics JSON + overlay PNG)")
+
+def _add_compare(sub) -> None:
+    p_cmp = sub.add_parser("compare", help=COMMAND_HELP["compare"])
     p_cmp.add_argument("map", help="map_server YAML of the map to score")
     p_cmp.add_argument("reference", nargs="?", help="map_server YAML of the reference (ground truth)")
     p_cmp.add_argument("--ref-image", metavar="FILE", help="instead of a reference YAML: a map picture (PNG, JPG, "
@@ -100,16 +100,49 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
                        help="slack of the occupied scores *_within, cells (default 1)")
     p_cmp.add_argument("-o", "--output-dir", default=".", help="where MAP_vs_REF.json/.png go (default: .)")
 
-    p_demo = sub.add_parser("demo", help="run the embedded default on a generated scene")
+
+def _add_demo(sub) -> None:
+    p_demo = sub.add_parser("demo", help=COMMAND_HELP["demo"])
     _add_run_options(p_demo)
     p_demo.add_argument("--force", action="store_true", help="recompute every stage")
-    command = next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), None)
-    if command == "batch":
-        from .batch_cli import add_parser as add_batch_parser
 
-        add_batch_parser(sub)
-    else:  # listed in the help, parsed only when named
-        sub.add_parser("batch", help=BATCH_HELP, add_help=False)
+
+def _add_batch(sub) -> None:
+    from .batch_cli import add_parser as add_batch_parser  # (process pools, Dask hooks, reports)
+
+    add_batch_parser(sub)
+
+
+#: each command's line in ``cloudgrid --help``, in its order
+COMMAND_HELP = {
+    "run": "run a pipeline config (no config: the embedded demo)",
+    "validate": "check a config without reading any data",
+    "stages": "list the stages and their params",
+    "online": "replay a config's keyframes as a stream into an incremental map",
+    "compare": "score a map_server map against a reference map or a published map picture (metrics JSON + "
+               "overlay PNG)",
+    "demo": "run the embedded default on a generated scene",
+    "batch": BATCH_HELP,
+}
+#: what adds each command's parser (its arguments)
+_ADD_COMMAND = {"run": _add_run, "validate": _add_validate, "stages": _add_stages, "online": _add_online,
+                "compare": _add_compare, "demo": _add_demo, "batch": _add_batch}
+
+
+def build_parser(argv: list[str] | None = None, *, every_command: bool = False) -> argparse.ArgumentParser:
+    """The command line parser. Only the command that ``argv`` names gets its arguments (``batch``'s
+    parser imports the batch machinery); the others are listed with their help line, which is all
+    ``cloudgrid --help`` shows of them. ``every_command``: build every command's parser."""
+    parser = argparse.ArgumentParser(prog="cloudgrid", description="Point clouds, depth and scans with "
+                                     "poses → 2D occupancy grid maps (ROS map_server / Nav2).")
+    parser.add_argument("--version", action="version", version=f"cloudgrid {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    command = next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), None)
+    for name, add_command in _ADD_COMMAND.items():
+        if every_command or name == command:
+            add_command(sub)
+        else:  # listed in the help, its arguments added only when named
+            sub.add_parser(name, help=COMMAND_HELP[name], add_help=False)
     return parser
 
 
@@ -250,8 +283,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown command {args.command!r}")
     if getattr(args, "max_memory", None) is not None:
         args.overrides = [*args.overrides, f"max_memory={args.max_memory}"]
+    from .entry_point_scan import pydantic_plugin_search_skipped_when_none
+
     try:
-        return COMMANDS[args.command](args)
+        with pydantic_plugin_search_skipped_when_none():  # (none installed: pydantic need not look)
+            return COMMANDS[args.command](args)
     except (CloudgridError, InputFileError) as exc:
         for line in str(exc).splitlines():
             print(f"cloudgrid: error: {line}", file=sys.stderr)
