@@ -69,8 +69,18 @@ class _BoundedComposer(Composer):
 class ConfigLoader(_BoundedComposer, yaml.SafeLoader):
     """PyYAML's safe loader, reading floats as YAML 1.2 does: ``1e-3`` is a float, not a string.
 
-    It bounds the nesting depth and the expanded size of the document, and rejects duplicate keys.
+    It bounds the nesting depth and the expanded size of the document, and rejects duplicate keys. A tagged
+    value PyYAML's constructors cannot read (``!!int abc``, ``!!bool maybe``, ``!!timestamp x``) is a
+    YAML error at its line, not a crash.
     """
+
+    def construct_object(self, node: Any, deep: bool = False) -> Any:
+        try:
+            return super().construct_object(node, deep=deep)
+        except (ValueError, KeyError, AttributeError, TypeError):
+            raise yaml.constructor.ConstructorError(
+                problem=f"cannot read {node.value!r} as {node.tag.removeprefix('tag:yaml.org,2002:')}",
+                problem_mark=node.start_mark) from None
 
 
 def _check_expanded_size(root: Any) -> None:

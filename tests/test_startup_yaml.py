@@ -147,3 +147,19 @@ def test_an_error_names_the_line_the_pure_python_reader_names(tmp_path: Path) ->
     with pytest.raises(ConfigError) as info:
         cy.read_config_file(path)
     assert str(info.value) == f"{path}:3: invalid YAML: expected ',' or '}}', but got '?'"
+
+
+@pytest.mark.parametrize(("value", "problem"), [
+    ("!!int abc", "cannot read 'abc' as int"), ("!!float 1,5", "cannot read '1,5' as float"),
+    ("!!bool maybe", "cannot read 'maybe' as bool"), ("!!timestamp soon", "cannot read 'soon' as timestamp"),
+    ("[1, !!int x]", "cannot read 'x' as int"),
+])
+def test_a_tagged_value_pyyaml_cannot_read_is_an_error_at_its_line(tmp_path: Path, value: str, problem: str) -> None:
+    """(It was a ValueError, KeyError or AttributeError from PyYAML's constructors: a traceback.)"""
+    from pipeline.errors import ConfigError
+
+    path = tmp_path / "c.yaml"
+    path.write_text(f"stages: []\nmax_memory: {value}\n")
+    with pytest.raises(ConfigError) as info:
+        cy.read_config_file(path)
+    assert str(info.value) == f"{path}:2: invalid YAML: {problem}"
