@@ -223,21 +223,26 @@ class _Lines:
         return self.lines.get(())
 
 
-#: the key → line index of the text ``yaml_load`` read last: ``(text, lines)``, so that validating the
-#: config just read does not compose it a second time
-_last_lines: tuple[str, _Lines] | None = None
+#: the key → line index of the texts ``yaml_load`` read last (text → lines; the newest few, a config's
+#: text and its ``--set`` values), so that validating the config just read does not compose it again
+_recent_lines: dict[str, _Lines] = {}
+RECENT_LINES = 8
 
 
 def yaml_load(text: str):
     """Parse YAML with :class:`ConfigLoader`'s rules (safe: plain data only, no Python objects; bounded)."""
-    global _last_lines
     loader, node = compose(text)
     if node is None:
         return None
     try:  # before construction, which rewrites merge keys in place
-        _last_lines = (text, _Lines.of_node(node))
+        lines = _Lines.of_node(node)
     except TypeError:  # a key that is a list or mapping: refused by the constructor below
         pass
+    else:
+        _recent_lines.pop(text, None)
+        _recent_lines[text] = lines
+        while len(_recent_lines) > RECENT_LINES:
+            del _recent_lines[next(iter(_recent_lines))]
     try:
         return loader.construct_document(node)
     except Exception:
@@ -250,11 +255,9 @@ def yaml_load(text: str):
 
 
 def lines_of(text: str | None) -> _Lines:
-    """:class:`_Lines` of ``text``, from the last ``yaml_load`` when it read this text."""
-    last = _last_lines
-    if text is not None and last is not None and last[0] == text:
-        return last[1]
-    return _Lines(text)
+    """:class:`_Lines` of ``text``, from a recent ``yaml_load`` of this text."""
+    lines = _recent_lines.get(text) if text is not None else None
+    return lines if lines is not None else _Lines(text)
 
 
 def _read_text(path: Path) -> str:

@@ -45,7 +45,7 @@ def reference(text: str) -> tuple:
 
 def ours(text: str) -> tuple:
     """The same, through ``yaml_load`` and ``lines_of`` (libyaml's events where they apply)."""
-    cy._last_lines = None
+    cy._recent_lines.clear()
     try:
         data = cy.yaml_load(text)
     except yaml.YAMLError as exc:
@@ -54,8 +54,8 @@ def ours(text: str) -> tuple:
         return ("error", f"{type(exc).__name__}: {exc}")
     if data is None:
         return ("ok", repr(data), {})
-    last = cy._last_lines
-    return ("ok", repr(data), last[1].lines if last is not None and last[0] == text else None)
+    lines = cy._recent_lines.get(text)
+    return ("ok", repr(data), lines.lines if lines is not None else None)
 
 
 def uses_libyaml(text: str) -> bool:
@@ -137,6 +137,12 @@ def test_load_config_composes_the_file_once(monkeypatch, shared_data) -> None:
     cfg = load_config(ROOT / "configs" / "kitti00.yaml")
     assert len(cfg.stages) == 11
     assert calls == [cy._LOADERS[0]]  # once, through libyaml (it was twice, in pure Python)
+    # with --set values (each read as YAML too) the file is still composed once
+    calls.clear()
+    cfg = load_config(ROOT / "configs" / "kitti00.yaml",
+                      overrides=["grid.counters.resolution=0.2", "post.boundary.enabled=true"])
+    assert cfg.stages[4].params.resolution == 0.2 and len(cfg.stages) == 12
+    assert calls == [cy._LOADERS[0]] * 3
 
 
 def test_an_error_names_the_line_the_pure_python_reader_names(tmp_path: Path) -> None:
