@@ -182,12 +182,16 @@ def test_run_a_with_the_defaults(shared_data, tmp_path):
     cells = ternary.geometry.cell_of(ternary.frame_xy)
     on = ternary.cells[cells[:, 1], cells[:, 0]]
     assert np.mean(on == UNKNOWN) < 0.06  # before the placement: 64 % of the keyframes saw no point
-    # classify.floor_band: the road under the car is ground, found 0.084 units under the cameras (KITTI's
-    # 1.65 m at the trajectory's 17.9 m/unit: 0.092); keyframes on free cells 79.6 % (every point an obstacle:
-    # 38.9 %; the fork's other run, whose files belong together, 98.0 %: docs/configuration.md, run A)
+    # classify.floor_band: the road under the car is ground, found 0.080 units under the cameras (KITTI's
+    # 1.65 m at the trajectory's 17.9 m/unit: 0.092); keyframes on free cells 90.7 % (one similarity: 79.6 %;
+    # every point an obstacle: 38.9 %; the fork's other run, whose files belong together, 98.0 %:
+    # docs/configuration.md, run A)
     band = next(r.report for r in result.records if r.name == "classify.floor_band")
     assert 0.075 < band["camera_height"] < 0.095 and band["camera_height_rule"].startswith("most frequent")
-    assert np.mean(on == FREE) > 0.75 and np.mean(on == OCCUPIED) < 0.2
+    # the placement refined stretch by stretch (the other run's drift): most of its 57 stretches moved
+    assert report["cloud_refine_stretches"] == 57 and report["cloud_refine_stretch_shift_median"] > 1.0
+    assert report["cloud_refine_stretch_score_after"] > report["cloud_refine_stretch_score_before"] + 0.1
+    assert np.mean(on == FREE) > 0.88 and np.mean(on == OCCUPIED) < 0.07  # one similarity: 0.796 and 0.159
     # the placed cloud, through the trajectory's similarity to the KITTI ground truth, lines the true streets
     rows = np.loadtxt(shared_data / "trajectories" / "kitti_gt_poses" / "00.txt")
     truth_t, truth = rows[:, 0], rows[:, 1:].reshape(-1, 3, 4)[:, :, 3]

@@ -146,7 +146,7 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
                               times_path: str | Path | None = None, up: str = "-y", units: str = "slam",
                               fov_x_deg: float = 90.0, fov_y_deg: float = 70.0, min_range: float = 0.1,
                               max_range: float | None = None, progress: ProgressCallback | None = None,
-                              cloud_frame: str = "trajectory") -> tuple[PointMap, dict]:
+                              cloud_frame: str = "trajectory", cloud_refine: bool = True) -> tuple[PointMap, dict]:
     r"""Load a plain trajectory plus a point cloud without observations; visibility from camera frustums.
 
     Parameters
@@ -166,6 +166,8 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
     cloud_frame : {"trajectory", "auto", "estimate"}
         Whether the cloud is in the trajectory's frame, or its similarity to it is estimated (``auto``:
         when it is detectably off): :func:`~stages.transform.align_cloud.place_cloud`.
+    cloud_refine : bool
+        An estimated placement is also refined stretch by stretch (``place_cloud``'s ``refine``).
 
     Returns
     -------
@@ -196,7 +198,8 @@ def load_trajectory_and_cloud(trajectory: str | Path, cloud: str | Path, *, traj
     if cloud_frame != "trajectory":
         from ..transform.align_cloud import place_cloud
 
-        points, placed = place_cloud(points, positions, rotations, up=up, cloud_frame=cloud_frame, fov_y_deg=fov_y_deg)
+        points, placed = place_cloud(points, positions, rotations, up=up, cloud_frame=cloud_frame, fov_y_deg=fov_y_deg,
+                                     refine=cloud_refine)
     rule = "given"
     if max_range is None:
         max_range, rule = default_max_range(positions, points), "10 x median keyframe spacing"

@@ -121,7 +121,8 @@ def cloud_in_view(points: np.ndarray, positions: np.ndarray, rotations: np.ndarr
 
 
 def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray, *, up: str,
-                cloud_frame: str = "trajectory", fov_y_deg: float = 70.0) -> tuple[np.ndarray, dict]:
+                cloud_frame: str = "trajectory", fov_y_deg: float = 70.0, refine: bool = True
+                ) -> tuple[np.ndarray, dict]:
     """Put a cloud into its trajectory's frame: trust it, or estimate the similarity when it is detectably off.
 
     Parameters
@@ -139,6 +140,10 @@ def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray
         applied, with a warning; ``estimate``: always estimated.
     fov_y_deg : float
         Vertical field of view (the fit's height offset).
+    refine : bool
+        When the similarity was estimated: also shift the cloud stretch by stretch so that the path runs
+        on its road and through no obstacle (:func:`~stages.transform.align_stretch.refine_by_stretch`:
+        the other run's drift, which one similarity cannot undo).
 
     Returns
     -------
@@ -148,7 +153,8 @@ def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray
         ``cloud_offset`` (in keyframe spacings, before) and ``cloud_frame`` (``trajectory`` or
         ``estimated``); ``cloud_in_view`` when the offset was over the limit; when estimated also
         ``cloud_offset_after``, ``cloud_scale``, ``cloud_yaw_deg``, ``cloud_tilt_deg``, ``cloud_shift``
-        and ``cloud_fit_score`` / ``cloud_fit_runner_up``.
+        and ``cloud_fit_score`` / ``cloud_fit_runner_up``; with ``refine`` also ``cloud_refine_*`` (the
+        refinement's report, or ``cloud_refine_skipped`` with the reason when it could not be made).
 
     Warns
     -----
@@ -178,12 +184,14 @@ def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray
         return points, report
     fit = fit_cloud_to_trajectory(points, positions, rotations, up=up, fov_y_deg=fov_y_deg)
     moved = fit["scale"] * points @ fit["rotation"].T + fit["translation"]
+    moved, refined = _refined(moved, positions, up) if refine else (moved, {})
     after = cloud_offset(moved, positions)
     report.update({"cloud_frame": "estimated", "cloud_offset_after": round(after, 3),
                    "cloud_scale": round(fit["scale"], 6), "cloud_yaw_deg": round(fit["yaw_deg"], 2),
                    "cloud_tilt_deg": round(fit["tilt_deg"], 2),
                    "cloud_shift": [round(float(v), 4) for v in fit["translation"]],
-                   "cloud_fit_score": round(fit["coarse_score"], 3), "cloud_fit_runner_up": round(fit["runner_up"], 3)})
+                   "cloud_fit_score": round(fit["coarse_score"], 3), "cloud_fit_runner_up": round(fit["runner_up"], 3),
+                   **{f"cloud_refine_{key}": value for key, value in refined.items()}})
     if cloud_frame == "auto":
         warnings.warn(f"the cloud is not in its trajectory's frame (its median point lies {offset:.0f} keyframe "
                       f"spacings from every keyframe): a similarity was estimated (scale {fit['scale']:.4g}, turn "
@@ -191,6 +199,20 @@ def place_cloud(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray
                       "trajectory and the map points from the same run and map, or set cloud_frame: trajectory",
                       stacklevel=2)
     return moved, report
+
+
+def _refined(moved: np.ndarray, positions: np.ndarray, up: str) -> tuple[np.ndarray, dict]:
+    """:func:`~stages.transform.align_stretch.refine_by_stretch` in the z-up map frame, and its report (or why it
+    could not be made: no floor under the cameras, no camera height to work in).
+    """
+    from .align_stretch import refine_by_stretch
+
+    basis = up_axis_basis(up)  # map = basis @ world; orthonormal: world = map @ basis
+    try:
+        moved_map, report = refine_by_stretch(moved @ basis.T, np.asarray(positions, np.float64) @ basis.T)
+    except ValueError as error:
+        return moved, {"skipped": str(error)}
+    return moved_map @ basis, report
 
 
 def fit_cloud_to_trajectory(points: np.ndarray, positions: np.ndarray, rotations: np.ndarray, *, up: str,

@@ -48,6 +48,10 @@ class OrbslamParams(StageParams):
                             "under 20 % of the points in view of their nearest keyframes) and then estimates the "
                             "similarity that puts the path into the cloud's streets, with a warning; 'estimate' "
                             "always estimates it")
+    cloud_refine: Literal["stretch", "none"] = param(
+        "stretch", description="cloud only, when its similarity was estimated: 'stretch' also shifts the cloud "
+                               "stretch by stretch of keyframes (60) so that the path runs on its road and through "
+                               "no obstacle (another run's drift); 'none': the one similarity")
     fov_x_deg: float = param(90.0, unit="deg", gt=0, lt=180, description="horizontal field of view (cloud only)")
     fov_y_deg: float = param(70.0, unit="deg", gt=0, lt=180, description="vertical field of view (cloud only)")
     min_range: float = param(0.1, unit="units", ge=0, description="nearest visible distance (cloud only)")
@@ -109,7 +113,7 @@ def _warn_if_many(cloud, report: dict) -> None:
                       "lower 'max_range' (or thin the cloud)", stacklevel=2)
 
 
-@stage("load.orbslam", version=4, params=OrbslamParams, outputs=("cloud",),
+@stage("load.orbslam", version=5, params=OrbslamParams, outputs=("cloud",),
        description="ORB-SLAM keyframes + map points (with observations, or a cloud and frustum visibility)")
 def run_orbslam(inputs: dict, params: OrbslamParams) -> dict:
     from stages.transform.observation_range import lengths_in_map_units
@@ -129,7 +133,7 @@ def run_orbslam(inputs: dict, params: OrbslamParams) -> dict:
                 params.trajectory, params.cloud, trajectory_format=params.trajectory_format,
                 times_path=params.kitti_times, up=params.up, units=params.units, fov_x_deg=params.fov_x_deg,
                 fov_y_deg=params.fov_y_deg, min_range=lengths["min_range"], max_range=lengths["max_range"],
-                progress=progress, cloud_frame=params.cloud_frame)
+                progress=progress, cloud_frame=params.cloud_frame, cloud_refine=params.cloud_refine == "stretch")
     if params.units == "slam" and scale is not None:
         cloud = cloud.replace(scale=scale)
     report["metres_per_unit"] = "unknown" if scale is None else round(scale, 6)
