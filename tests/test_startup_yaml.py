@@ -31,7 +31,7 @@ def reference(text: str) -> tuple:
     try:
         loader, node = cy._compose(cy.ConfigLoader, text)
     except yaml.YAMLError as exc:
-        return ("error", str(exc))
+        return ("error", f"{type(exc).__name__}: {exc}")
     try:
         lines = cy._Lines.of_node(node).lines if node is not None else {}
     except TypeError:  # a list or mapping as a key (the constructor refuses it)
@@ -48,8 +48,6 @@ def ours(text: str) -> tuple:
     cy._recent_lines.clear()
     try:
         data = cy.yaml_load(text)
-    except yaml.YAMLError as exc:
-        return ("error", str(exc))
     except Exception as exc:  # (as reference)
         return ("error", f"{type(exc).__name__}: {exc}")
     if data is None:
