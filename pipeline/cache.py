@@ -17,6 +17,7 @@ import os
 import shutil
 import time
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -120,10 +121,19 @@ def _rebuild(prefix: str, arrays: dict, meta: dict) -> Any:
 
 
 class Cache:
-    """Stage outputs on disk under ``root/<stage name>/<key>.{npz,json}``."""
+    """Stage outputs on disk under ``root/<stage name>/<key>.{npz,json}``.
 
-    def __init__(self, root: str | Path) -> None:
+    With ``background``, :meth:`store` writes the ``.npz`` and leaves its SHA-256 and the sidecar to one
+    worker thread (the hash releases the GIL: on a second core it overlaps the next stages; a cold KITTI 00
+    run hashes about 30 MB); :meth:`wait` finishes them. An entry is complete only with its sidecar, so an
+    interrupted run leaves misses, never a wrong hit.
+    """
+
+    def __init__(self, root: str | Path, *, background: bool = False) -> None:
         self.root = Path(root)
+        self._background = background
+        self._executor: ThreadPoolExecutor | None = None
+        self._pending: list[tuple[str, Future]] = []
 
     def _paths(self, stage_name: str, key: str) -> tuple[Path, Path]:
         if not stage_name or "/" in stage_name or "\\" in stage_name or stage_name.startswith(".") \
@@ -177,5 +187,31 @@ class Cache:
             with open(tmp, "wb") as fh:
                 np.savez(fh, **arrays)
         sidecar = {"key": key, "made_of": material, "outputs": sorted(outputs), "meta": meta,
-                   "npz_sha256": file_sha256(data_path), "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+                   "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        if not self._background:
+            self._write_sidecar(data_path, meta_path, sidecar)
+        else:
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(1, "cloudgrid-cache")
+            self._pending.append((stage_name, self._executor.submit(self._write_sidecar, data_path, meta_path,
+                                                                    sidecar)))
+
+    @staticmethod
+    def _write_sidecar(data_path: Path, meta_path: Path, sidecar: dict) -> None:
+        sidecar = {**sidecar, "npz_sha256": file_sha256(data_path)}
+        sidecar = {k: sidecar[k] for k in ("key", "made_of", "outputs", "meta", "npz_sha256", "created")}
         atomic_write_text(meta_path, json.dumps(sidecar, indent=1))  # keep the report's own key order
+
+    def wait(self) -> list[tuple[str, OSError]]:
+        """Finish the background sidecars (and end the worker); ``(stage name, error)`` of each not written."""
+        failed = []
+        for stage_name, future in self._pending:
+            try:
+                future.result()
+            except OSError as exc:
+                failed.append((stage_name, exc))
+        self._pending.clear()
+        if self._executor is not None:
+            self._executor.shutdown()
+            self._executor = None
+        return failed

@@ -21,11 +21,13 @@ def _cloud_xy(cloud: PointMap) -> np.ndarray:
 
 
 def _geometry(params: Any, inputs: dict, logodds: bool):
-    from stages.grid import counter_geometry, fixed_geometry, logodds_geometry
+    from stages.grid import counter_geometry, fixed_geometry
 
     if params.extent == "fixed":
         return fixed_geometry(params.x_min, params.x_max, params.y_min, params.y_max, params.resolution), None
     if logodds:
+        from stages.grid import logodds_geometry  # the log-odds kernels' module: not for a counters stage
+
         source = inputs.get("scans") if params.source in ("auto", "scans") and inputs.get("scans") is not None \
             else inputs.get("cloud")
         if source is None:

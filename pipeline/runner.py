@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import gc
 import os
 import sys
 import time
@@ -120,6 +123,34 @@ def _read_files(config: PipelineConfig) -> set[str]:
     return read
 
 
+#: the cyclic collector's first threshold while a run lasts (Python's default is 700)
+RUN_GC_THRESHOLD = 50_000
+_freeze_registered = False
+
+
+@contextlib.contextmanager
+def fewer_collections():
+    """Collect cycles less often while a run lasts, and skip the exit's collection over the libraries' objects.
+
+    A cold run imports Open3D, numba and its typing registries (SciPy's BLAS), pydantic: hundreds of
+    thousands of long-lived objects, which Python's default thresholds walk again in every full collection
+    (two to three of 0.1–0.2 s each during a cold KITTI 00 run) and once more when the interpreter exits.
+    During the run the first generation is collected every ``RUN_GC_THRESHOLD`` allocations (the earlier
+    thresholds come back afterwards); at exit, an ``atexit`` hook freezes what is left, so the final
+    collection does not walk it (the memory goes back to the system with the process).
+    """
+    global _freeze_registered
+    if not _freeze_registered:  # atexit hooks run before the interpreter's final collection
+        atexit.register(gc.freeze)
+        _freeze_registered = True
+    before = gc.get_threshold()
+    gc.set_threshold(max(before[0], RUN_GC_THRESHOLD), *before[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*before)
+
+
 def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool = True,
                  echo: Callable[[str], None] | None = print) -> RunResult:
     """Run ``config``. ``force`` recomputes every stage (and refreshes the cache).
@@ -129,7 +160,7 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
     """
     staging = Staging(config.output_dir)
     try:
-        with memory_limit(config.max_memory):
+        with memory_limit(config.max_memory), fewer_collections():
             result = _run_stages(config, staging, force=force, use_cache=use_cache, echo=echo)
         staging.commit(_read_files(config))
     except BaseException:
@@ -140,7 +171,16 @@ def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool
 
 def _run_stages(config: PipelineConfig, staging: Staging, *, force: bool, use_cache: bool,
                 echo: Callable[[str], None] | None) -> RunResult:
-    cache = Cache(config.cache_dir or default_cache_dir()) if use_cache else None
+    cache = Cache(config.cache_dir or default_cache_dir(), background=True) if use_cache else None
+    try:
+        return _stage_loop(config, staging, cache, force=force, echo=echo)
+    finally:
+        for name, exc in cache.wait() if cache is not None else ():  # the sidecars hashed in the background
+            warnings.warn(f"could not write the cache entry of {name} ({exc}); continuing", stacklevel=2)
+
+
+def _stage_loop(config: PipelineConfig, staging: Staging, cache: Cache | None, *, force: bool,
+                echo: Callable[[str], None] | None) -> RunResult:
     outputs: dict[str, dict[str, Any]] = {}
     keys: dict[str, str] = {}
     records: list[StageRecord] = []

@@ -132,8 +132,6 @@ def _check_counters_cloud(cloud: PointMap) -> None:
 def run_counters(inputs: dict, params: CountersParams) -> dict:
     from stages.grid.counters import count_observations, counter_geometry
     from stages.grid.geometry import fixed_geometry
-    from stages.grid.partition import count_partitioned, partition_executor
-    from stages.grid.slabs import count_observations_column
     from stages.transform.observation_range import metres_per_unit
 
     cloud: PointMap = inputs["cloud"]
@@ -148,6 +146,8 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
     geometry = dataclasses.replace(geometry, metres_per_unit=metres_per_unit(cloud))  # the scale travels on
     with progress_callback() as progress:
         if params.free_space != "footprint":
+            from stages.grid.slabs import count_observations_column  # column kernels: only this path loads them
+
             z_lo, z_hi, band_report = _band(cloud, params)
             counters, report = count_observations_column(cloud, geometry, z_lo=z_lo, z_hi=z_hi, n_slabs=_slabs(params),
                                                          require_bottom=params.column_free == "bottom",
@@ -156,6 +156,8 @@ def run_counters(inputs: dict, params: CountersParams) -> dict:
                                                          threads=params.threads or None, progress=progress)
             report = {**band_report, **report}
         elif params.partitions > 1:  # issue 12 item 7
+            from stages.grid.partition import count_partitioned, partition_executor
+
             with partition_executor(params.partition_executor, params.partitions) as executor:
                 counters, report = count_partitioned(cloud, geometry, chunks=params.partitions, executor=executor,
                                                      local=params.local_counters, ground_rays=params.ground_rays,

@@ -13,6 +13,9 @@ import numpy as np
 from ..model import GridGeometry, LaserScans, PointMap
 from ..transform.scan import scan_endpoints
 from ._logodds_kernels import BEAM_FREE, BEAM_HIT, cloud_beams
+from ._numba_blas import preload_blas_table
+
+preload_blas_table()  # numba's first kernel load then skips `import scipy.linalg` (0.25 s)
 
 
 @dataclass(frozen=True)

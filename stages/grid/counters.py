@@ -15,7 +15,10 @@ import numpy as np
 from ..model import GROUND, IGNORED, CounterGrid, GridGeometry, PointMap
 from ..progress import ProgressCallback, tracked
 from ._counter_kernels import END_VISIT, RAY_HIT, RAY_PASS, cast_frames_parallel
+from ._numba_blas import preload_blas_table
 from .geometry import MAX_CELLS, auto_geometry
+
+preload_blas_table()  # numba's first kernel load then skips `import scipy.linalg` (0.25 s)
 
 
 def default_threads() -> int:

@@ -93,6 +93,8 @@ def percentile_range(cloud: PointMap, percentile: float = DEFAULT_PERCENTILE) ->
         point = cloud.points[cloud.obs_point[np.argmax(far)]]
         raise ValueError(f"{int(far.sum())} observation(s) lie at no finite distance from their frame (a map "
                          f"point at ({', '.join(f'{v:.6g}' for v in point)})): no grid can hold it")
+    if percentile == 100:  # the default: np.percentile's value at 100 is the largest distance, without its sort
+        return float(distances.max())
     return float(np.percentile(distances, percentile))
 
 
