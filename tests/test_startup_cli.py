@@ -154,3 +154,16 @@ def test_difflib_is_imported_only_for_a_misspelt_name():
             "hint = did_you_mean('valdiate', ['validate', 'run'])\nprint(before, 'difflib' in sys.modules, hint)\n")
     out = subprocess.run([sys.executable, "-c", code, DEMO], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.split("\n")[0] == "False True  (did you mean 'validate'?)"
+
+
+def test_a_command_collects_cycles_less_often_and_restores_the_thresholds(monkeypatch):
+    import gc
+
+    from pipeline import cli
+
+    seen = []
+    monkeypatch.setitem(cli.COMMANDS, "stages", lambda args: seen.append(gc.get_threshold()[0]) or 0)
+    before = gc.get_threshold()
+    assert cli.main(["stages"]) == 0
+    assert seen == [max(before[0], cli.GC_THRESHOLD)] and gc.get_threshold() == before
+    assert cli._freeze_registered  # the exit's collection is skipped (atexit gc.freeze)
