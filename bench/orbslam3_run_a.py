@@ -1,6 +1,7 @@
 """ORB-SLAM3 run A with the defaults (issue 10's Must-show: under 10 s, under 2 GB), as a user runs it.
 
     python bench/orbslam3_run_a.py [--reps 3] [--baseline CHECKOUT]
+    python bench/orbslam3_run_a.py --quality [--set stage.param=value ...]
 
 Whole ``cloudgrid run configs/orbslam3_run_a.yaml`` processes with an empty pipeline cache each run (numba's
 on-disk cache warm: one warm-up run of each checkout fills it), timed by ``time.perf_counter`` around
@@ -12,6 +13,13 @@ unpacked beside a ``shared`` link to the data so that the config's relative path
 this checkout's ``.venv`` unless it has its own) the same config is also run there, the runs of the two
 alternating, so that their ratio is measured under the same load. Then one cold run's stage times.
 Needs ``../shared/data/orbslam3_kitti00_mono``.
+
+``--quality`` instead runs the config once in this process (``--set`` overrides, as ``cloudgrid run --set``)
+and prints the map's quality: the keyframes on free / occupied / unknown cells (the cell under each
+keyframe), the driven path's occupied cells (``stages.eval.navigability.path_occupancy``), and
+``stages.eval.compare_maps`` (``align: none``) against the fork's own counters of run A
+(``kitti_filtered_0_scale_3_*_counter.txt``: its ``pointCloudToGridMap2D.py`` from the same run's dump, 3
+cells per unit, rows along x, origin (-77, -44) cells; p_free = 1 - occupied / visit cut at 0.55 / 0.50).
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ from pathlib import Path
 from end_to_end import ROOT, load
 
 CONFIG = "configs/orbslam3_run_a.yaml"
+RUN_A = ROOT.parent / "shared" / "data" / "orbslam3_kitti00_mono" / "run_a"
 
 
 def command(checkout: Path, tmp: str) -> list[str]:
@@ -57,11 +66,61 @@ def stage_times(checkout: Path, tmp: str) -> str:
                      for line in out.splitlines() if re.match(r"\s*\[\s*\d+/\d+\]|\s*done in", line))
 
 
+def fork_reference():
+    """The fork's own map of run A (its visit and occupied counters) as a TernaryGrid in the trajectory's frame."""
+    import numpy as np
+
+    from stages.model import FREE, OCCUPIED, UNKNOWN, GridGeometry, TernaryGrid
+
+    occupied = np.loadtxt(RUN_A / "kitti_filtered_0_scale_3_occupied_counter.txt")
+    visit = np.loadtxt(RUN_A / "kitti_filtered_0_scale_3_visit_counter.txt")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p_free = np.where(visit > 0, 1 - occupied / visit, np.nan)
+    cells = np.full(visit.shape, UNKNOWN, np.int8)
+    cells[(visit > 0) & (p_free >= 0.55)] = FREE
+    cells[(visit > 0) & (p_free < 0.5)] = OCCUPIED
+    geometry = GridGeometry(-77 / 3, -44 / 3, 1 / 3, visit.shape[0], visit.shape[1])
+    return TernaryGrid(geometry, cells.T.copy(), p_free.T.astype(np.float32))
+
+
+def quality(overrides: list[str]) -> None:
+    """Run the config in this process and print the keyframes' cells, the path's and eval.compare's figures."""
+    import warnings
+
+    import numpy as np
+
+    import pipeline
+    from stages.eval import compare_maps, metrics_report
+    from stages.eval.navigability import path_occupancy
+    from stages.model import FREE, OCCUPIED, UNKNOWN
+
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = pipeline.run(ROOT / CONFIG, overrides=overrides, output_dir=Path(tmp) / "out",
+                              cache_dir=Path(tmp) / "cache")
+    ternary = result.last("ternary")
+    cells = ternary.geometry.cell_of(ternary.frame_xy)
+    on = ternary.cells[cells[:, 1], cells[:, 0]]
+    print("  keyframes on free / occupied / unknown: " + " / ".join(f"{100 * np.mean(on == value):.1f} %"
+                                                                    for value in (FREE, OCCUPIED, UNKNOWN)))
+    path = path_occupancy(ternary.cells, ternary.geometry, ternary.frame_xy)
+    print(f"  path cells occupied: {path['path_occupied']} of {path['path_cells']}")
+    scores = metrics_report(compare_maps(ternary, fork_reference(), align="none"))
+    print("  vs the fork's counters: " + ", ".join(f"{key} {scores[key]:.3f}" for key in (
+        "completeness", "accuracy", "precision", "recall", "f1", "f1_within", "false_free")))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--baseline", type=Path, help="another checkout to time the same config in")
+    parser.add_argument("--quality", action="store_true", help="print the map's quality instead of timing it")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE",
+                        help="--quality: override a param of the config")
     args = parser.parse_args()
+    if args.quality:
+        quality(args.overrides)
+        return 0
     checkouts = [("this checkout", ROOT)] + ([("baseline", args.baseline.resolve())] if args.baseline else [])
     with tempfile.TemporaryDirectory() as tmp:
         for _, checkout in checkouts:  # warm-up: numba's cache, the .pyc files
