@@ -96,19 +96,39 @@ def test_few_points_no_shift_and_a_bad_height_refused():
         refine_by_stretch(points, path, -1.0)
 
 
-def test_place_cloud_refines_an_estimated_placement_only_when_asked(tmp_path):
-    """place_cloud: with refine the report carries cloud_refine_*, without it the one similarity."""
-    from stages.transform.align_cloud import place_cloud
+def _world(path: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The map-frame scene in ORB axes (y down): keyframe positions, camera→world rotations looking along the
+    path, and the points."""
     from stages.transform.frames import up_axis_basis
 
-    path, points, _ = _street(4)
     basis = up_axis_basis("-y")  # ORB world = map @ basis
-    world_path, world_points = path @ basis, points @ basis
+    world_path = path @ basis
     look = np.gradient(world_path, axis=0)
     look /= np.linalg.norm(look, axis=1, keepdims=True)
     down = np.tile([0.0, 1.0, 0.0], (len(look), 1))
-    rotations = np.stack([np.cross(down, look), down, look], axis=2)
+    return world_path, np.stack([np.cross(down, look), down, look], axis=2), points @ basis
+
+
+def test_place_cloud_refines_an_estimated_placement_only_when_asked():
+    """place_cloud: with refine the report carries cloud_refine_*, without it the one similarity."""
+    from stages.transform.align_cloud import place_cloud
+
+    world_path, rotations, world_points = _world(*_street(4)[:2])
     _, plain = place_cloud(world_points, world_path, rotations, up="-y", cloud_frame="estimate", refine=False)
     _, refined = place_cloud(world_points, world_path, rotations, up="-y", cloud_frame="estimate")
     assert not any(key.startswith("cloud_refine") for key in plain)
     assert refined["cloud_refine_stretches"] == 7 and refined["cloud_refine_camera_height"] > 0
+
+
+def test_a_scene_with_no_floor_under_the_cameras_is_placed_but_not_refined():
+    """Kerbs and facades only, no road: the similarity is estimated, the refinement says why it was not made,
+    and the cloud is the one similarity's. The camera height found from the kerbs is tiny (0.002): the raster
+    of half that would have 10,774² cells (many GB), which MAX_CELLS refuses."""
+    from stages.transform.align_cloud import place_cloud
+
+    path, points, _ = _street(5)
+    world_path, rotations, world_points = _world(path, points[points[:, 2] > 0.3 * H])
+    plain, _ = place_cloud(world_points, world_path, rotations, up="-y", cloud_frame="estimate", refine=False)
+    placed, report = place_cloud(world_points, world_path, rotations, up="-y", cloud_frame="estimate")
+    assert report["cloud_refine_skipped"].startswith("not refined stretch by stretch: the path spans")
+    assert np.array_equal(placed, plain)

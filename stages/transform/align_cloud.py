@@ -211,7 +211,7 @@ def _refined(moved: np.ndarray, positions: np.ndarray, up: str) -> tuple[np.ndar
     try:
         moved_map, report = refine_by_stretch(moved @ basis.T, np.asarray(positions, np.float64) @ basis.T)
     except ValueError as error:
-        return moved, {"skipped": str(error)}
+        return moved, {"skipped": f"not refined stretch by stretch: {error}"}
     return moved_map @ basis, report
 
 
