@@ -132,3 +132,13 @@ def test_a_scene_with_no_floor_under_the_cameras_is_placed_but_not_refined():
     placed, report = place_cloud(world_points, world_path, rotations, up="-y", cloud_frame="estimate")
     assert report["cloud_refine_skipped"].startswith("not refined stretch by stretch: the path spans")
     assert np.array_equal(placed, plain)
+
+
+def test_no_floor_under_the_cameras_is_refused_without_floor_bands_hint():
+    """A path with no point below it: refine_by_stretch refuses with the floor's reason, and the hint of
+    classify.floor_band ("give 'camera_height'", a param of that stage) is not passed on to load.orbslam's
+    report, where no such param exists."""
+    path, points, _ = _street(6)
+    with pytest.raises(ValueError, match="no floor to measure the camera height on") as error:
+        refine_by_stretch(points[points[:, 2] > path[0, 2]], path)
+    assert "give 'camera_height'" not in str(error.value)

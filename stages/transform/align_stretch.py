@@ -142,7 +142,10 @@ def _camera_height(points: np.ndarray, path: np.ndarray) -> float:
     sample = points[:: max(1, len(points) // 50_000)]
     distance, nearest = cKDTree(path[:, :2]).query(sample[:, :2], distance_upper_bound=keyframe_spacing(path))
     close = np.isfinite(distance)
-    return camera_height(path[nearest[close], 2] - sample[close, 2])[0]
+    try:
+        return camera_height(path[nearest[close], 2] - sample[close, 2])[0]
+    except ValueError as error:  # floor_band's own hint names its param, which the caller here does not have
+        raise ValueError(str(error).removesuffix("; give 'camera_height'")) from None
 
 
 def _corridors(path: np.ndarray, h: float, reach: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
