@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 import os
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -152,17 +153,17 @@ def _resolve(path: str, base: Path) -> str:
     return os.path.normpath(p if p.is_absolute() else (base / p))
 
 
-@dataclass
 class _Validation:
-    """What validating one config collects: the problems, and what earlier stages produce."""
+    """What validating one config collects: the problems, and what earlier stages produce. (A plain
+    class: a dataclass costs about 2 ms to define, at every ``cloudgrid`` start-up.)"""
 
-    source: str
-    lines: _Lines
-    registry: dict[str, StageSpec]
-    problems: list[str] = field(default_factory=list)
-    produced: dict[str, str] = field(default_factory=dict)  # kind → latest stage name producing it
-    producers: dict[str, tuple[str, ...]] = field(default_factory=dict)  # stage name → kinds it produces
-    overridden: dict[tuple, str] = field(default_factory=dict)  # config path → the --set item that set it
+    def __init__(self, source: str, lines: _Lines, registry: Mapping[str, StageSpec], *,
+                 overridden: dict[tuple, str] | None = None) -> None:
+        self.source, self.lines, self.registry = source, lines, registry
+        self.problems: list[str] = []
+        self.produced: dict[str, str] = {}  # kind → latest stage name producing it
+        self.producers: dict[str, tuple[str, ...]] = {}  # stage name → kinds it produces
+        self.overridden: dict[tuple, str] = dict(overridden or {})  # config path → the --set item that set it
 
     def where(self, *path: Any) -> str:
         for at, item in self.overridden.items():
@@ -345,7 +346,7 @@ def validate_config(data: dict, *, source: str = "<dict>", base_dir: str | Path 
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: a config must be a mapping with a 'stages' list")
-    v = _Validation(source, lines_of(text), all_stages(), overridden=dict(overridden or {}))
+    v = _Validation(source, lines_of(text), all_stages(), overridden=overridden)
     raw_stages = _check_top_level(v, data)
     out_dir, cache_path = _resolve_dirs(v, data, base, output_dir, cache_dir)
     max_memory, allow_outside, description = run_settings(v.problem, data)
