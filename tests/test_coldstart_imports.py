@@ -129,3 +129,16 @@ def test_fewer_collections_raises_and_restores_the_threshold() -> None:
         assert gc.get_threshold() == (max(before[0], RUN_GC_THRESHOLD), *before[1:])
         raise RuntimeError("a failing stage")
     assert gc.get_threshold() == before
+
+
+def test_overlapping_runs_restore_the_threshold_when_the_last_one_ends() -> None:
+    """Runs in threads (a Dask worker) may end in any order: the thresholds before the first come back
+    only when the last one ends."""
+    before = gc.get_threshold()
+    first, second = fewer_collections(), fewer_collections()
+    first.__enter__()
+    second.__enter__()
+    first.__exit__(None, None, None)  # the first to start ends first
+    assert gc.get_threshold()[0] == max(before[0], RUN_GC_THRESHOLD)
+    second.__exit__(None, None, None)
+    assert gc.get_threshold() == before
