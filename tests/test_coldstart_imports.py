@@ -2,8 +2,9 @@
 
 No timing here (``bench/end_to_end.py`` times the cold KITTI 00 run): these tests check the mechanisms.
 
-- A counters run loads numba's typing registries (``numba.np.arraymath``) but neither ``scipy.linalg``
-  (:mod:`stages.grid._numba_blas` loads SciPy's BLAS table on its own) nor the log-odds or column kernels.
+- A (local) counters run loads numba's typing registries (``numba.np.arraymath``) but neither
+  ``scipy.linalg`` (:mod:`stages.grid._numba_blas` loads SciPy's BLAS table on its own) nor the log-odds,
+  column or global counters' band kernels.
 - The runner's cache writes each ``.npz`` at once and its SHA-256 sidecar on a worker thread: the entries
   equal the synchronous ones, and a sidecar that cannot be written costs the entry, not the run.
 - During a run the first collector threshold is raised, and restored afterwards; at exit the heap is frozen.
@@ -44,8 +45,10 @@ record["threshold"] = gc.get_threshold()[0]
 def test_a_counters_run_loads_neither_scipy_linalg_nor_other_kernels(tmp_path: Path) -> None:
     """A fresh ``cloudgrid run`` of a counters pipeline (synthetic room, no Open3D). Over 2 s: one fresh
     interpreter importing numba and loading the counter kernel is the point of the test."""
+    cfg = pipeline_config(tmp_path)
+    cfg["stages"][2]["params"]["local_counters"] = True  # as KITTI 00's: no global counters' band kernels
     config = tmp_path / "counters.yaml"
-    config.write_text(yaml.safe_dump(pipeline_config(tmp_path)))
+    config.write_text(yaml.safe_dump(cfg))
     out = tmp_path / "record.json"
     proc = subprocess.run([sys.executable, "-c", FRESH_RUN, str(out), str(config)], cwd=ROOT, capture_output=True,
                           text=True, timeout=300)
@@ -55,8 +58,9 @@ def test_a_counters_run_loads_neither_scipy_linalg_nor_other_kernels(tmp_path: P
     assert record["code"] == 0 and (tmp_path / "out" / "map.pgm").is_file()
     assert "numba.np.arraymath" in modules  # the kernel was loaded: numba's BLAS check did run
     assert "scipy.linalg.cython_blas" in modules and "scipy.linalg" not in modules
+    assert "stages.grid._counter_kernels" in modules
     assert not modules & {"stages.grid._logodds_kernels", "stages.grid.logodds", "stages.grid.slabs",
-                          "stages.grid.partition"}
+                          "stages.grid.partition", "stages.grid._counter_bands"}
     assert record["threshold"] == gc.get_threshold()[0] != RUN_GC_THRESHOLD  # restored after the run
     assert record["frozen"] > 10_000  # the atexit hook froze the heap before the final collection
 

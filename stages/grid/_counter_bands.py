@@ -21,19 +21,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ._counter_kernels import END_VISIT, RAY_HIT
+from ._counter_kernels import BUDGET, END_VISIT, RAY_HIT, new_state  # noqa: F401 (new_state: re-exported)
 
 UNIT = 4096  #: the unit of the int32 overflow part of a count
-BUDGET = 65535 - (UNIT - 1)  #: rays that cannot wrap a uint16 count that is below UNIT
 #: the longest steep ray (major steps) walked in fixed point: its numerators, times 2^32, fit in an int64
 FX_MAX = 32_000
-
-
-def new_state(n: int) -> np.ndarray:
-    """The kernels' ``state`` of ``n`` sets of fresh counters: (rays left before a spill, ``over`` written)."""
-    state = np.zeros((n, 2), np.int64)
-    state[:, 0] = BUDGET
-    return state
 
 
 @numba.njit(cache=True, nogil=True)

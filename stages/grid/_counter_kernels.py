@@ -43,6 +43,18 @@ _DEBRUIJN_TABLE = np.array([0, 1, 48, 2, 57, 49, 28, 3, 61, 58, 50, 42, 38, 29, 
                             22, 45, 39, 33, 30, 24, 18, 12, 5, 63, 47, 56, 27, 60, 41, 37, 16, 54, 35, 52, 21, 44,
                             32, 23, 11, 46, 26, 40, 15, 34, 20, 31, 10, 25, 14, 19, 9, 13, 8, 7, 6], np.int64)
 _UNIT = 4096  # the unit of the int32 overflow part of a count (that of stages.grid._counter_bands)
+BUDGET = 65535 - (_UNIT - 1)  #: global counters: rays that cannot wrap a uint16 count that is below the unit
+
+
+def new_state(n: int) -> np.ndarray:
+    """The kernels' ``state`` of ``n`` sets of fresh counters: (rays left before a spill, ``over`` written).
+
+    Here, not in :mod:`stages.grid._counter_bands` (which re-exports it), so that local counters, which
+    have no state, do not import the band kernels.
+    """
+    state = np.zeros((n, 2), np.int64)
+    state[:, 0] = BUDGET
+    return state
 
 
 @numba.njit(cache=True, inline="always")
@@ -228,8 +240,6 @@ class CounterBuffers:
     """
 
     def __init__(self, width: int, height: int, local: bool, chunks: int = 1) -> None:
-        from ._counter_bands import new_state
-
         self.width, self.height, self.local = int(width), int(height), bool(local)
         size = self.width * self.height
         n_words = (size + 63) >> 6 if local else 1
@@ -302,8 +312,6 @@ class CounterBuffers:
 
     def clear(self) -> None:
         """Zero every counter (the bitmaps are left zeroed by the kernels themselves)."""
-        from ._counter_bands import BUDGET
-
         for array in (self.visit, self.over, self.occupied):
             array[:] = 0
         self.state[:] = (BUDGET, 0)
