@@ -113,6 +113,11 @@ BAD_CONFIGS = [
     ("map-server-free-thresh-reads-unknown-as-free", TO_EXPORT + "  - stage: export.map_server\n"
                                                                  "    params:  # <-\n      free_thresh: 0.25\n",
      ["stage 6 'export.map_server'", "'free_thresh' 0.25", "unknown grey 205", "would load as free"]),
+    # in order, but 0.99999999 is 1.0 in float32 (Nav2 jazzy's tests): the writer finds no grey to write, which
+    # validate must say before the run, not the export after it
+    ("map-server-scale-no-grey", TO_EXPORT + "  - stage: export.map_server\n    params:  # <-\n      mode: scale\n"
+                                             "      free_thresh: 0.99999999\n      occupied_thresh: 1.0\n",
+     ["stage 6 'export.map_server'", "no grey loads as occupied and free in both Nav2 versions"]),
     ("extent-fixed-missing-x-max", TO_GRID + "  - stage: grid.counters\n    params:  # <-\n      extent: fixed\n"
                                              "      x_min: -5.0\n      y_min: -5.0\n      y_max: 5.0\n",
      ["stage 3 'grid.counters'", "extent 'fixed' needs x_max"]),

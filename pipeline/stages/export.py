@@ -41,6 +41,10 @@ class MapServerParams(StageParams):
         free, occupied = saver_thresholds(self.mode, self.free_thresh, self.occupied_thresh)
         if self.mode == "trinary":
             check_trinary_thresholds(free, occupied)
+        elif self.mode == "scale":  # the writer's own grey search (NumPy): a pair it refuses is refused here
+            from stages.io.map_thresholds import scale_greys
+
+            scale_greys(free, occupied, self.negate)
         else:
             check_scale_thresholds(free, occupied)
         return self
