@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import atexit
-import gc
 import sys
 import warnings
 from pathlib import Path
@@ -274,32 +272,11 @@ COMMANDS = {"stages": lambda args: print_stages(args.name, markdown=args.markdow
             "online": _online, "compare": _compare, "run": _run, "demo": _run, "batch": _batch}
 
 
-#: the cyclic collector's first threshold while a command lasts (as ``pipeline.runner``'s during a run;
-#: Python's default is 700)
-GC_THRESHOLD = 50_000
-_freeze_registered = False
-
-
-def _fewer_collections() -> tuple[int, ...]:
-    """Collect cycles less often while the command lasts (importing pydantic and the declarations makes
-    tens of thousands of long-lived objects, which each collection walks again), and skip the exit's
-    collection over them (an ``atexit`` hook freezes what is left; the memory goes with the process).
-    Returns the thresholds to restore."""
-    global _freeze_registered
-    if not _freeze_registered:  # atexit hooks run before the interpreter's final collection
-        atexit.register(gc.freeze)
-        _freeze_registered = True
-    before = gc.get_threshold()
-    gc.set_threshold(max(before[0], GC_THRESHOLD), *before[1:])
-    return before
-
-
 def main(argv: list[str] | None = None) -> int:
-    thresholds = _fewer_collections()
-    try:
+    from .gc_policy import fewer_collections  # (the runner's: a run inside the command nests)
+
+    with fewer_collections():
         return _main(argv)
-    finally:
-        gc.set_threshold(*thresholds)
 
 
 def _main(argv: list[str] | None) -> int:

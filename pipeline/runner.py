@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import atexit
-import contextlib
-import gc
 import os
 import sys
-import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -20,6 +16,7 @@ from stages.memory import memory_limit
 from .cache import Cache, default_cache_dir, key_material, stage_key
 from .config import PipelineConfig, StageConfig, load_config
 from .errors import StageError, as_stage_error
+from .gc_policy import fewer_collections
 from .memory_guard import check_grid_memory
 from .registry import path_role
 from .staging import Staging, disk_error
@@ -122,42 +119,6 @@ def _read_files(config: PipelineConfig) -> set[str]:
         if sc.spec.reads is not None:
             read.update(os.path.realpath(p) for p in sc.spec.reads(sc.params))
     return read
-
-
-#: the cyclic collector's first threshold while a run lasts (Python's default is 700)
-RUN_GC_THRESHOLD = 50_000
-_gc_lock = threading.Lock()
-_gc_state: dict = {"runs": 0, "before": None}  # runs going on (threads, nested), the thresholds before them
-_freeze_registered = False
-
-
-@contextlib.contextmanager
-def fewer_collections():
-    """Collect cycles less often while a run lasts, and skip the exit's collection over the libraries' objects.
-
-    A cold run imports Open3D, numba and its typing registries, pydantic: hundreds of thousands of long-lived
-    objects, which Python's default thresholds walk again in every full collection (two to three of
-    0.1–0.2 s each during a cold KITTI 00 run) and once more when the interpreter exits. During the run
-    the first generation is collected every ``RUN_GC_THRESHOLD`` allocations; the earlier thresholds come
-    back when the last of the runs going on (in threads) ends. At exit, an ``atexit`` hook freezes what is
-    left, so the final collection does not walk it (the memory goes back to the system with the process).
-    """
-    global _freeze_registered
-    with _gc_lock:
-        if not _freeze_registered:  # atexit hooks run before the interpreter's final collection
-            atexit.register(gc.freeze)
-            _freeze_registered = True
-        if _gc_state["runs"] == 0:
-            before = _gc_state["before"] = gc.get_threshold()
-            gc.set_threshold(max(before[0], RUN_GC_THRESHOLD), *before[1:])
-        _gc_state["runs"] += 1
-    try:
-        yield
-    finally:
-        with _gc_lock:
-            _gc_state["runs"] -= 1
-            if _gc_state["runs"] == 0:
-                gc.set_threshold(*_gc_state["before"])
 
 
 def run_pipeline(config: PipelineConfig, *, force: bool = False, use_cache: bool = True,

@@ -25,7 +25,8 @@ import yaml
 import pipeline.cache
 import pipeline.runner
 from pipeline.cache import Cache, file_sha256
-from pipeline.runner import RUN_GC_THRESHOLD, fewer_collections, run
+from pipeline.gc_policy import RUN_GC_THRESHOLD, fewer_collections
+from pipeline.runner import run
 from tests.test_cache import pipeline_config
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -159,11 +159,11 @@ def test_difflib_is_imported_only_for_a_misspelt_name():
 def test_a_command_collects_cycles_less_often_and_restores_the_thresholds(monkeypatch):
     import gc
 
-    from pipeline import cli
+    from pipeline import cli, gc_policy
 
     seen = []
     monkeypatch.setitem(cli.COMMANDS, "stages", lambda args: seen.append(gc.get_threshold()[0]) or 0)
     before = gc.get_threshold()
     assert cli.main(["stages"]) == 0
-    assert seen == [max(before[0], cli.GC_THRESHOLD)] and gc.get_threshold() == before
-    assert cli._freeze_registered  # the exit's collection is skipped (atexit gc.freeze)
+    assert seen == [max(before[0], gc_policy.RUN_GC_THRESHOLD)] and gc.get_threshold() == before
+    assert gc_policy._freeze_registered  # the exit's collection is skipped (atexit gc.freeze)
