@@ -48,37 +48,17 @@ def sources_fingerprint() -> str:
     return f"{crc:08x}"
 
 
-_PATH_DISTRIBUTION_FINDERS = ("_frozen_importlib_external", "importlib._bootstrap_external", "importlib_metadata")
-
-
 def plugins_may_be_installed() -> bool:
     """True unless no distribution on ``sys.path`` can declare a ``cloudgrid.stages`` entry point.
 
-    What ``importlib.metadata`` would read, looked at cheaply: each ``*.dist-info`` / ``*.egg-info``
-    folder's ``entry_points.txt`` that names the group. Anything this does not look into (a zip on the
+    What ``importlib.metadata`` would read, looked at cheaply
+    (:func:`~pipeline.entry_point_scan.may_declare`: each ``*.dist-info`` / ``*.egg-info`` folder's
+    ``entry_points.txt`` that names the group). Anything that does not look into (a zip or an egg on the
     path, a finder of distributions other than the standard one) counts as a possible plug-in.
     """
-    for finder in sys.meta_path:
-        # the importlib_metadata backport (imported by dask, among others) reads the same dist-info folders
-        if hasattr(finder, "find_distributions") and finder.__module__ not in _PATH_DISTRIBUTION_FINDERS:
-            return True
-    for entry in sys.path:
-        folder = entry or "."
-        if os.path.isfile(folder):
-            return True
-        try:
-            names = os.listdir(folder)
-        except OSError:
-            continue
-        for name in names:
-            if name.endswith((".dist-info", ".egg-info")):
-                try:
-                    with open(os.path.join(folder, name, "entry_points.txt"), "rb") as fh:
-                        if ENTRY_POINT_GROUP.encode() in fh.read():
-                            return True
-                except OSError:
-                    continue
-    return False
+    from .entry_point_scan import may_declare
+
+    return may_declare(ENTRY_POINT_GROUP)
 
 
 def build_catalogue() -> dict:
