@@ -21,9 +21,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ._counter_kernels import BUDGET, END_VISIT, RAY_HIT, new_state  # noqa: F401 (new_state: re-exported)
+from ._counter_kernels import BUDGET, END_VISIT, RAY_HIT, UNIT
 
-UNIT = 4096  #: the unit of the int32 overflow part of a count
 #: the longest steep ray (major steps) walked in fixed point: its numerators, times 2^32, fit in an int64
 FX_MAX = 32_000
 

@@ -42,14 +42,14 @@ _DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
 _DEBRUIJN_TABLE = np.array([0, 1, 48, 2, 57, 49, 28, 3, 61, 58, 50, 42, 38, 29, 17, 4, 62, 55, 59, 36, 53, 51, 43,
                             22, 45, 39, 33, 30, 24, 18, 12, 5, 63, 47, 56, 27, 60, 41, 37, 16, 54, 35, 52, 21, 44,
                             32, 23, 11, 46, 26, 40, 15, 34, 20, 31, 10, 25, 14, 19, 9, 13, 8, 7, 6], np.int64)
-_UNIT = 4096  # the unit of the int32 overflow part of a count (that of stages.grid._counter_bands)
-BUDGET = 65535 - (_UNIT - 1)  #: global counters: rays that cannot wrap a uint16 count that is below the unit
+UNIT = 4096  #: the unit of the int32 overflow part of a count (global counters: total = visit + UNIT · over)
+BUDGET = 65535 - (UNIT - 1)  #: global counters: rays that cannot wrap a uint16 count that is below the unit
 
 
 def new_state(n: int) -> np.ndarray:
     """The kernels' ``state`` of ``n`` sets of fresh counters: (rays left before a spill, ``over`` written).
 
-    Here, not in :mod:`stages.grid._counter_bands` (which re-exports it), so that local counters, which
+    Here, not in :mod:`stages.grid._counter_bands` (whose kernels spend and reset it), so that local counters, which
     have no state, do not import the band kernels.
     """
     state = np.zeros((n, 2), np.int64)
@@ -226,7 +226,7 @@ def _cast_parallel(origin_cells, indptr, end_cells, end_kind, width, height, vis
 def _total(visit16: np.ndarray, over: np.ndarray) -> np.ndarray:
     total = visit16.astype(np.int32)
     if over.any():
-        total += over * _UNIT
+        total += over * UNIT
     return total
 
 
@@ -305,8 +305,8 @@ class CounterBuffers:
         """Replace the contents with given (height, width) counters (chunk 0; other chunks cleared)."""
         self.clear()
         flat = np.asarray(visit, np.int64).ravel()
-        self.visit[0] = (flat % _UNIT).astype(np.uint16)
-        self.over[0] = (flat // _UNIT).astype(np.int32)
+        self.visit[0] = (flat % UNIT).astype(np.uint16)
+        self.over[0] = (flat // UNIT).astype(np.int32)
         self.state[0, 1] = self.over[0].any()
         self.occupied[0] = np.asarray(occupied, np.int32).ravel()
 
@@ -335,7 +335,7 @@ def cast_frames_parallel(origin_cells, indptr, end_cells, end_kind, width: int, 
         buffers = CounterBuffers(width, height, local, chunks=n_chunks)
         buffers.cast_parallel(origin_cells, indptr, end_cells, end_kind)
         return buffers.counters(copy=False)
-    from ._counter_bands import cast_bands, new_state
+    from ._counter_bands import cast_bands
     from .logodds_state import _row_bands
 
     buffers = CounterBuffers(width, height, False)
