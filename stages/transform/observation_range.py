@@ -61,7 +61,8 @@ def observation_distances(cloud: PointMap) -> np.ndarray:
         return np.linalg.norm(cloud.points[cloud.obs_point] - cloud.frame_position[cloud.obs_frame], axis=1)
 
 
-def percentile_range(cloud: PointMap, percentile: float = DEFAULT_PERCENTILE) -> float:
+def percentile_range(cloud: PointMap, percentile: float = DEFAULT_PERCENTILE, *,
+                     distances: np.ndarray | None = None) -> float:
     """The default ``max_range`` of a cloud with observations: a high percentile of their distances.
 
     Parameters
@@ -70,6 +71,8 @@ def percentile_range(cloud: PointMap, percentile: float = DEFAULT_PERCENTILE) ->
         With at least one observation.
     percentile : float
         In (0, 100].
+    distances : np.ndarray, optional
+        The cloud's :func:`observation_distances`, when already computed.
 
     Returns
     -------
@@ -87,7 +90,7 @@ def percentile_range(cloud: PointMap, percentile: float = DEFAULT_PERCENTILE) ->
         raise ValueError(f"percentile must be in (0, 100] (got {percentile})")
     if cloud.n_observations == 0:
         raise ValueError("the cloud has no observations: cannot derive max_range; give 'max_range'")
-    distances = observation_distances(cloud)
+    distances = observation_distances(cloud) if distances is None else distances
     far = ~np.isfinite(distances)  # a point near 1e308: its percentile would be inf or NaN, and no grid holds it
     if far.any():
         point = cloud.points[cloud.obs_point[np.argmax(far)]]
@@ -98,7 +101,7 @@ def percentile_range(cloud: PointMap, percentile: float = DEFAULT_PERCENTILE) ->
     return float(np.percentile(distances, percentile))
 
 
-def limit_range(cloud: PointMap, max_range: float) -> tuple[PointMap, int]:
+def limit_range(cloud: PointMap, max_range: float, *, distances: np.ndarray | None = None) -> tuple[PointMap, int]:
     """The cloud without the observations farther than ``max_range`` from their frame.
 
     Points keep their place (a point left without observers casts no ray).
@@ -108,6 +111,8 @@ def limit_range(cloud: PointMap, max_range: float) -> tuple[PointMap, int]:
     cloud : PointMap
     max_range : float
         In the cloud's units, > 0.
+    distances : np.ndarray, optional
+        The cloud's :func:`observation_distances`, when already computed.
 
     Returns
     -------
@@ -125,7 +130,7 @@ def limit_range(cloud: PointMap, max_range: float) -> tuple[PointMap, int]:
     """
     if not max_range > 0:
         raise ValueError(f"max_range must be > 0 (got {max_range})")
-    keep = observation_distances(cloud) <= max_range
+    keep = (observation_distances(cloud) if distances is None else distances) <= max_range
     dropped = int((~keep).sum())
     if dropped == 0:
         return cloud, 0

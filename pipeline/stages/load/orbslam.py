@@ -86,18 +86,19 @@ def _metres_per_unit(params: OrbslamParams) -> float | None:
 def _load_dump(params: OrbslamParams, max_range: float | None) -> tuple:
     """The dump, with the observations beyond ``max_range`` (default: ``range_percentile``) dropped."""
     from stages.io.orbslam import load_orbslam_dump
-    from stages.transform.observation_range import limit_range, percentile_range
+    from stages.transform.observation_range import limit_range, observation_distances, percentile_range
 
     cloud, report = load_orbslam_dump(params.trajectory, params.map_points, trajectory_format=params.trajectory_format,
                                       times_path=params.kitti_times, timestamp_tolerance=params.timestamp_tolerance,
                                       up=params.up, units=params.units)
-    rule = "given"
+    rule, distances = "given", None
     if max_range is None and cloud.n_observations:
-        max_range = percentile_range(cloud, params.range_percentile)
+        distances = observation_distances(cloud)  # once, for the percentile and the cut
+        max_range = percentile_range(cloud, params.range_percentile, distances=distances)
         rule = f"percentile {params.range_percentile:g} of keyframe-point distances"
     dropped = 0
     if max_range is not None:
-        cloud, dropped = limit_range(cloud, max_range)
+        cloud, dropped = limit_range(cloud, max_range, distances=distances)
     report.update({"max_range": None if max_range is None else round(float(max_range), 6),
                    "max_range_rule": rule, "far_observations": dropped})
     return cloud, report
